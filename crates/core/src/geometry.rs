@@ -1,0 +1,208 @@
+//! Small planar-geometry helpers shared by the planner.
+//!
+//! Points and vectors are nalgebra types; the helpers here are the few
+//! predicates the planner needs in its inner loops, written out so they stay
+//! branch-light and allocation-free.
+
+use nalgebra::{Point2, Vector2};
+
+/// A point in the part's plane, in polygon units.
+pub type Point = Point2<f64>;
+/// A displacement or direction in the part's plane.
+pub type Vector = Vector2<f64>;
+
+/// The z component of the cross product `a x b`.
+#[inline]
+pub fn cross(a: Vector, b: Vector) -> f64 {
+    a.x * b.y - a.y * b.x
+}
+
+/// `v` rotated by +90 degrees (counter-clockwise).
+#[inline]
+pub fn perp(v: Vector) -> Vector {
+    Vector::new(-v.y, v.x)
+}
+
+/// `v` rotated counter-clockwise by `angle` radians.
+#[inline]
+pub fn rotate(v: Vector, angle: f64) -> Vector {
+    let (s, c) = angle.sin_cos();
+    Vector::new(c * v.x - s * v.y, s * v.x + c * v.y)
+}
+
+/// Signed angle in radians (-pi, pi] that rotates direction `from` onto `to`.
+#[inline]
+pub fn signed_angle(from: Vector, to: Vector) -> f64 {
+    cross(from, to).atan2(from.dot(&to))
+}
+
+/// Distance from `p` to the closed segment `[a, b]`.
+pub fn point_segment_distance(p: Point, a: Point, b: Point) -> f64 {
+    let ab = b - a;
+    let len2 = ab.norm_squared();
+    if len2 == 0.0 {
+        return (p - a).norm();
+    }
+    let t = ((p - a).dot(&ab) / len2).clamp(0.0, 1.0);
+    (p - (a + ab * t)).norm()
+}
+
+/// Orientation of the triangle `(a, b, c)`: twice its signed area.
+#[inline]
+pub fn orient(a: Point, b: Point, c: Point) -> f64 {
+    cross(b - a, c - a)
+}
+
+/// Whether the closed segments `[a, b]` and `[c, d]` share at least one point.
+///
+/// Exact for the inputs' floating-point values up to the sign of the
+/// orientation determinants; collinear overlaps count as intersections.
+pub fn segments_intersect(a: Point, b: Point, c: Point, d: Point) -> bool {
+    let d1 = orient(c, d, a);
+    let d2 = orient(c, d, b);
+    let d3 = orient(a, b, c);
+    let d4 = orient(a, b, d);
+    if ((d1 > 0.0 && d2 < 0.0) || (d1 < 0.0 && d2 > 0.0))
+        && ((d3 > 0.0 && d4 < 0.0) || (d3 < 0.0 && d4 > 0.0))
+    {
+        return true;
+    }
+    (d1 == 0.0 && on_segment(c, d, a))
+        || (d2 == 0.0 && on_segment(c, d, b))
+        || (d3 == 0.0 && on_segment(a, b, c))
+        || (d4 == 0.0 && on_segment(a, b, d))
+}
+
+/// For `p` collinear with `[a, b]`: whether it lies within the segment's box.
+#[inline]
+fn on_segment(a: Point, b: Point, p: Point) -> bool {
+    p.x >= a.x.min(b.x) && p.x <= a.x.max(b.x) && p.y >= a.y.min(b.y) && p.y <= a.y.max(b.y)
+}
+
+/// Signed area of a closed polygon given by its vertices (positive when CCW).
+pub fn signed_area(vertices: &[Point]) -> f64 {
+    let n = vertices.len();
+    let mut twice = 0.0;
+    for i in 0..n {
+        let a = vertices[i];
+        let b = vertices[(i + 1) % n];
+        twice += a.x * b.y - b.x * a.y;
+    }
+    0.5 * twice
+}
+
+/// Area centroid of a closed polygon with non-zero area.
+pub fn area_centroid(vertices: &[Point]) -> Point {
+    let n = vertices.len();
+    // Shift to the first vertex to keep the sums well conditioned far from the origin.
+    let o = vertices[0];
+    let (mut cx, mut cy, mut twice) = (0.0, 0.0, 0.0);
+    for i in 0..n {
+        let a = vertices[i] - o;
+        let b = vertices[(i + 1) % n] - o;
+        let w = a.x * b.y - b.x * a.y;
+        twice += w;
+        cx += (a.x + b.x) * w;
+        cy += (a.y + b.y) * w;
+    }
+    Point::new(o.x + cx / (3.0 * twice), o.y + cy / (3.0 * twice))
+}
+
+/// Whether `p` lies strictly inside the closed polygon (even-odd rule).
+pub fn point_in_polygon(p: Point, vertices: &[Point]) -> bool {
+    let n = vertices.len();
+    let mut inside = false;
+    let mut j = n - 1;
+    for i in 0..n {
+        let (a, b) = (vertices[i], vertices[j]);
+        if (a.y > p.y) != (b.y > p.y) {
+            let x = a.x + (p.y - a.y) * (b.x - a.x) / (b.y - a.y);
+            if p.x < x {
+                inside = !inside;
+            }
+        }
+        j = i;
+    }
+    inside
+}
+
+/// The first pair of edges `(i, j)`, `i < j`, of a closed polygon that are not
+/// neighbours and still touch, or neighbours that fold back onto each other.
+///
+/// Edge `i` joins vertex `i` to vertex `i + 1 (mod n)`. Returns `None` for a
+/// simple polygon. O(n^2), which is fine for the polygon sizes we plan on.
+pub fn first_self_intersection(vertices: &[Point]) -> Option<(usize, usize)> {
+    let n = vertices.len();
+    for i in 0..n {
+        let (a, b) = (vertices[i], vertices[(i + 1) % n]);
+        for j in (i + 1)..n {
+            let (c, d) = (vertices[j], vertices[(j + 1) % n]);
+            let adjacent_after = j == i + 1;
+            let adjacent_before = i == 0 && j == n - 1;
+            if adjacent_after || adjacent_before {
+                // Neighbours share one vertex; they are bad only if they overlap
+                // along a common line (a fold-back spike).
+                let (shared, p, q) = if adjacent_after { (b, a, d) } else { (a, b, c) };
+                if orient(p, shared, q) == 0.0 && (p - shared).dot(&(q - shared)) > 0.0 {
+                    return Some((i, j));
+                }
+                continue;
+            }
+            if segments_intersect(a, b, c, d) {
+                return Some((i, j));
+            }
+        }
+    }
+    None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn p(x: f64, y: f64) -> Point {
+        Point::new(x, y)
+    }
+
+    #[test]
+    fn crossing_segments_intersect() {
+        assert!(segments_intersect(p(0.0, 0.0), p(2.0, 2.0), p(0.0, 2.0), p(2.0, 0.0)));
+    }
+
+    #[test]
+    fn disjoint_segments_do_not_intersect() {
+        assert!(!segments_intersect(p(0.0, 0.0), p(1.0, 0.0), p(0.0, 1.0), p(1.0, 1.0)));
+    }
+
+    #[test]
+    fn touching_endpoint_counts_as_intersection() {
+        assert!(segments_intersect(p(0.0, 0.0), p(1.0, 0.0), p(1.0, 0.0), p(1.0, 1.0)));
+    }
+
+    #[test]
+    fn unit_square_area_and_centroid() {
+        let sq = [p(0.0, 0.0), p(1.0, 0.0), p(1.0, 1.0), p(0.0, 1.0)];
+        assert_eq!(signed_area(&sq), 1.0);
+        assert_eq!(area_centroid(&sq), p(0.5, 0.5));
+        assert!(point_in_polygon(p(0.5, 0.5), &sq));
+        assert!(!point_in_polygon(p(1.5, 0.5), &sq));
+    }
+
+    #[test]
+    fn bow_tie_is_self_intersecting() {
+        let bow = [p(0.0, 0.0), p(1.0, 1.0), p(1.0, 0.0), p(0.0, 1.0)];
+        assert_eq!(first_self_intersection(&bow), Some((0, 2)));
+    }
+
+    #[test]
+    fn fold_back_spike_is_self_intersecting() {
+        let spike = [p(0.0, 0.0), p(2.0, 0.0), p(1.0, 0.0), p(1.0, 1.0)];
+        assert!(first_self_intersection(&spike).is_some());
+    }
+
+    #[test]
+    fn signed_angle_is_ccw_positive() {
+        let a = signed_angle(Vector::new(1.0, 0.0), Vector::new(0.0, 1.0));
+        assert!((a - std::f64::consts::FRAC_PI_2).abs() < 1e-15);
+    }
+}

@@ -1,0 +1,217 @@
+//! Jaw 2 and the two conservative force-closure conditions.
+//!
+//! After the zero-slip push, jaw 1 lies flush on the aligned edge `e`. Jaw 2
+//! has the same width, sits directly opposite jaw 1 and closes along `-n`
+//! (towards jaw 1). In `e`'s frame (`x` along `e`, `y` into the part), it
+//! first touches the part at the greatest height `y*` of the part inside jaw
+//! 1's span `[lo, hi]`. Force closure is predicted when any jaw-2 contact
+//! feature passes one of:
+//!
+//! 1. **Edge in the friction cone**: jaw 2 touches an edge (with an end, or
+//!    lying flush on it) whose inward normal is within `atan(mu)` of the closing
+//!    direction, and some jaw-2 contact point lies opposite jaw 1's contact
+//!    section `S1` (the "opposite" clause makes the condition sufficient).
+//! 2. **Convex vertex opposite the contact section**: jaw 2 touches a vertex
+//!    whose `x` lies in `S1`; the squeeze line is then the common jaw normal,
+//!    inside both friction cones.
+//!
+//! All configurations that align the same edge of the same shape share one
+//! [`EdgeFrame`]: the shape is transformed into the edge's frame once, and each
+//! configuration only scans its span.
+
+use super::part::Part;
+use super::push::PushGeometry;
+use crate::geometry::Point;
+
+/// A part seen from one of its edges: every vertex in that edge's frame.
+#[derive(Debug, Clone)]
+pub struct EdgeFrame {
+    edge: usize,
+    origin: Point,
+    tangent: crate::geometry::Vector,
+    normal: crate::geometry::Vector,
+    xy: Vec<(f64, f64)>,
+    /// Per edge `f`: the height component of its inward normal in this frame.
+    normal_y: Vec<f64>,
+}
+
+impl EdgeFrame {
+    /// Transforms `part` into the frame of its edge `edge`.
+    pub fn new(part: &Part, edge: usize) -> EdgeFrame {
+        let e = part.edges()[edge];
+        let (origin, tangent, normal) = (e.start, e.tangent, e.inward_normal);
+        let xy = part
+            .vertices()
+            .iter()
+            .map(|v| {
+                let w = v - origin;
+                (w.dot(&tangent), w.dot(&normal))
+            })
+            .collect();
+        let normal_y = part
+            .edges()
+            .iter()
+            .map(|f| f.inward_normal.dot(&normal))
+            .collect();
+        EdgeFrame {
+            edge,
+            origin,
+            tangent,
+            normal,
+            xy,
+            normal_y,
+        }
+    }
+
+    /// The edge this frame belongs to.
+    pub fn edge(&self) -> usize {
+        self.edge
+    }
+
+    /// A frame point back in world coordinates.
+    pub fn to_world(&self, x: f64, y: f64) -> Point {
+        self.origin + self.tangent * x + self.normal * y
+    }
+}
+
+/// One feature that jaw 2 touches.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum JawTwoFeature {
+    /// A vertex of the part (necessarily convex: it is the top of the strip).
+    Vertex { vertex: usize, x: f64 },
+    /// An end of jaw 2 on the interior of an edge.
+    JawEnd { edge: usize, x: f64 },
+    /// An edge lying flush under jaw 2, over `[lo, hi]`.
+    Flush { edge: usize, lo: f64, hi: f64 },
+}
+
+/// The evaluation of one jaw-2 feature against the closure conditions.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FeatureCheck {
+    pub feature: JawTwoFeature,
+    /// Condition 1 or 2 of the paper, as it applies to this feature.
+    pub condition: u8,
+    /// Angle between the touched edge's inward normal and the closing direction
+    /// (condition 1 only; 0 for a vertex).
+    pub cone_angle: f64,
+    /// Whether the angle is within the friction cone (always true for a vertex).
+    pub in_friction_cone: bool,
+    /// Whether the contact lies opposite jaw 1's contact section.
+    pub opposite_contact_section: bool,
+}
+
+impl FeatureCheck {
+    /// Whether this feature closes the grasp.
+    pub fn passes(&self) -> bool {
+        self.in_friction_cone && self.opposite_contact_section
+    }
+}
+
+/// What jaw 2 touches, with each feature checked.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JawTwoContact {
+    /// Height of jaw 2 above jaw 1 at contact (the part's thickness there).
+    pub height: f64,
+    pub checks: Vec<FeatureCheck>,
+}
+
+/// Why jaw 2 does not complete force closure.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum ClosureFailure {
+    /// Nothing of the part stands between the jaws (degenerate).
+    NothingBetweenJaws,
+    /// Jaw 2 touches, but no contact satisfies either condition.
+    NotClosed,
+}
+
+/// Closes jaw 2 on `frame`'s part for the push `push` and checks each contact.
+pub fn close_jaw_two(frame: &EdgeFrame, part: &Part, push: &PushGeometry, friction: f64, tolerance: f64) -> JawTwoContact {
+    let (lo, hi) = push.jaw_span;
+    let xy = &frame.xy;
+    let n = xy.len();
+    // Pass 1: the top of the part inside the strip.
+    let mut top = f64::NEG_INFINITY;
+    for i in 0..n {
+        let (a, b) = (xy[i], xy[if i + 1 == n { 0 } else { i + 1 }]);
+        if a.0 >= lo && a.0 <= hi {
+            top = top.max(a.1);
+        }
+        for side in [lo, hi] {
+            if (a.0 - side) * (b.0 - side) < 0.0 {
+                top = top.max(height_at(a, b, side));
+            }
+        }
+    }
+    // Pass 2: every feature within the tolerance of the top, checked.
+    let limit = top - tolerance;
+    let cos_cone = 1.0 / (1.0 + friction * friction).sqrt();
+    let (s1_lo, s1_hi) = push.contact_section;
+    let opposite = |x: f64| s1_lo <= x && x <= s1_hi;
+    let mut checks = Vec::new();
+    let mut on_edges: Vec<(usize, f64)> = Vec::new();
+    for i in 0..n {
+        let j = if i + 1 == n { 0 } else { i + 1 };
+        let (a, b) = (xy[i], xy[j]);
+        if a.0 >= lo && a.0 <= hi && a.1 >= limit {
+            checks.push(FeatureCheck {
+                feature: JawTwoFeature::Vertex { vertex: i, x: a.0 },
+                condition: 2,
+                cone_angle: 0.0,
+                in_friction_cone: true,
+                opposite_contact_section: opposite(a.0),
+            });
+            on_edges.push((part.edge_before(i), a.0));
+            on_edges.push((i, a.0));
+        }
+        for side in [lo, hi] {
+            if (a.0 - side) * (b.0 - side) < 0.0 && height_at(a, b, side) >= limit {
+                // The closing direction is -n; the edge's inward normal must be within the cone.
+                let along = -frame.normal_y[i];
+                checks.push(FeatureCheck {
+                    feature: JawTwoFeature::JawEnd { edge: i, x: side },
+                    condition: 1,
+                    cone_angle: along.clamp(-1.0, 1.0).acos(),
+                    in_friction_cone: along >= cos_cone,
+                    opposite_contact_section: opposite(side),
+                });
+                on_edges.push((i, side));
+            }
+        }
+    }
+    // Two touching points on one edge: that edge lies flush under jaw 2.
+    on_edges.sort_by(|p, q| p.0.cmp(&q.0).then(p.1.total_cmp(&q.1)));
+    for pair in on_edges.windows(2) {
+        let ((e1, x1), (e2, x2)) = (pair[0], pair[1]);
+        if e1 == e2 && x2 > x1 {
+            let along = -frame.normal_y[e1];
+            checks.push(FeatureCheck {
+                feature: JawTwoFeature::Flush { edge: e1, lo: x1, hi: x2 },
+                condition: 1,
+                cone_angle: along.clamp(-1.0, 1.0).acos(),
+                in_friction_cone: along >= cos_cone,
+                opposite_contact_section: x1.max(s1_lo) <= x2.min(s1_hi),
+            });
+        }
+    }
+    JawTwoContact { height: top, checks }
+}
+
+impl JawTwoContact {
+    /// The verdict: `Ok` with the index of the first passing check.
+    pub fn verdict(&self, tolerance: f64) -> Result<usize, ClosureFailure> {
+        if !(self.height > tolerance) {
+            return Err(ClosureFailure::NothingBetweenJaws);
+        }
+        self.checks
+            .iter()
+            .position(FeatureCheck::passes)
+            .ok_or(ClosureFailure::NotClosed)
+    }
+}
+
+#[inline(always)]
+fn height_at(a: (f64, f64), b: (f64, f64), x: f64) -> f64 {
+    a.1 + (b.1 - a.1) * (x - a.0) / (b.0 - a.0)
+}

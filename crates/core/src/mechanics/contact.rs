@@ -1,0 +1,334 @@
+//! Jaw 1's first contact with the part.
+//!
+//! Jaw 1 is a segment of the gripper width, perpendicular to the approach
+//! direction `u` and centred on the approach line through the nominal contact
+//! point. It comes from far outside and translates along `u` until it first
+//! touches the part. With `s` the coordinate along `u` and `lat` the lateral
+//! coordinate along `l = perp(u)`, both measured from the nominal contact
+//! point, the first contact is the smallest `s` of the part inside the strip
+//! `|lat| <= w/2`. The boundary is piecewise linear, so that minimum is at a
+//! vertex inside the strip or where an edge crosses one of the strip's sides
+//! (a jaw end touching an edge).
+
+use super::part::Part;
+use crate::geometry::{Point, Vector, perp};
+
+/// A straight approach of jaw 1: the line through `origin` along `direction`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Approach {
+    /// A point on the approach line (the nominal contact point).
+    pub origin: Point,
+    /// Unit direction of motion, pointing into the part.
+    pub direction: Vector,
+}
+
+impl Approach {
+    /// The lateral axis `l`, the direction turned +90 degrees.
+    pub fn lateral(&self) -> Vector {
+        perp(self.direction)
+    }
+}
+
+/// Which end of a jaw touches (the jaw spans lateral offsets `[-w/2, +w/2]`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum JawEnd {
+    /// The end at lateral offset `-w/2`.
+    Minus,
+    /// The end at lateral offset `+w/2`.
+    Plus,
+}
+
+/// How jaw 1 touches the part first.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum ContactKind {
+    /// A single vertex strictly touches the jaw face.
+    Vertex { vertex: usize },
+    /// An end of the jaw touches the interior of an edge.
+    JawEnd { edge: usize, end: JawEnd },
+    /// An edge lies flush on the jaw face.
+    Flush { edge: usize },
+}
+
+/// The first contact of jaw 1.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FirstContact {
+    pub kind: ContactKind,
+    /// Jaw travel along the approach direction from the approach origin.
+    pub travel: f64,
+    /// The contact point (for a flush contact, the middle of the overlap).
+    pub point: Point,
+    /// Lateral position of `point` on the jaw, in `[-w/2, w/2]`.
+    pub jaw_offset: f64,
+}
+
+/// Why there is no usable first contact.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum ContactFailure {
+    /// The jaw's strip does not meet the part.
+    Missed,
+    /// Several features touch at once and do not form one flush edge.
+    Ambiguous { features: usize },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Feature {
+    Vertex(usize),
+    Crossing(usize, JawEnd),
+}
+
+/// Finds jaw 1's first contact on `part` for `approach` and half-width `half_width`.
+///
+/// `tolerance` (a length) decides which features touch "at the same time".
+pub fn first_contact(
+    part: &Part,
+    approach: &Approach,
+    half_width: f64,
+    tolerance: f64,
+) -> Result<FirstContact, ContactFailure> {
+    let u = approach.direction;
+    let l = approach.lateral();
+    let (s, lat): (Vec<f64>, Vec<f64>) = part
+        .vertices()
+        .iter()
+        .map(|v| {
+            let d = v - approach.origin;
+            (d.dot(&u), d.dot(&l))
+        })
+        .unzip();
+    first_contact_projected(part, approach, &s, &lat, 0.0, 0.0, half_width, tolerance)
+}
+
+/// The first contact from vertex projections `s[i] - s0` and `lat[i] - lat0`.
+///
+/// This is the inner-loop form: the planner projects a perturbed part once
+/// per approach direction and reuses the projections for every candidate
+/// sharing that direction, passing each candidate's own offsets.
+#[allow(clippy::too_many_arguments)]
+pub fn first_contact_projected(
+    part: &Part,
+    approach: &Approach,
+    s: &[f64],
+    lat: &[f64],
+    s0: f64,
+    lat0: f64,
+    half_width: f64,
+    tolerance: f64,
+) -> Result<FirstContact, ContactFailure> {
+    let n = s.len();
+    let hw = half_width;
+    // Pass 1: the smallest travel over all features in the strip.
+    let mut best = f64::INFINITY;
+    for i in 0..n {
+        let j = if i + 1 == n { 0 } else { i + 1 };
+        let (sa, la, lb) = (s[i] - s0, lat[i] - lat0, lat[j] - lat0);
+        if la.abs() <= hw {
+            best = best.min(sa);
+        }
+        if crosses(la, lb, hw) {
+            best = best.min(crossing_travel(sa, s[j] - s0, la, lb, hw));
+        }
+        if crosses(la, lb, -hw) {
+            best = best.min(crossing_travel(sa, s[j] - s0, la, lb, -hw));
+        }
+    }
+    if !best.is_finite() {
+        return Err(ContactFailure::Missed);
+    }
+    // Pass 2: every feature within the tolerance of the best (same arithmetic).
+    let limit = best + tolerance;
+    let mut found = [Feature::Vertex(0); 4];
+    let mut count = 0usize;
+    let mut push = |f: Feature| {
+        if count < found.len() {
+            found[count] = f;
+        }
+        count += 1;
+    };
+    for i in 0..n {
+        let j = if i + 1 == n { 0 } else { i + 1 };
+        let (sa, la, lb) = (s[i] - s0, lat[i] - lat0, lat[j] - lat0);
+        if la.abs() <= hw && sa <= limit {
+            push(Feature::Vertex(i));
+        }
+        if crosses(la, lb, hw) && crossing_travel(sa, s[j] - s0, la, lb, hw) <= limit {
+            push(Feature::Crossing(i, JawEnd::Plus));
+        }
+        if crosses(la, lb, -hw) && crossing_travel(sa, s[j] - s0, la, lb, -hw) <= limit {
+            push(Feature::Crossing(i, JawEnd::Minus));
+        }
+    }
+    let features = &found[..count.min(found.len())];
+    let kind = match (count, features) {
+        (1, [Feature::Vertex(v)]) => ContactKind::Vertex { vertex: *v },
+        (1, [Feature::Crossing(e, end)]) => ContactKind::JawEnd {
+            edge: *e,
+            end: *end,
+        },
+        (2..=4, _) => match common_edge(part, features) {
+            Some(edge) => ContactKind::Flush { edge },
+            None => return Err(ContactFailure::Ambiguous { features: count }),
+        },
+        _ => return Err(ContactFailure::Ambiguous { features: count }),
+    };
+    let u = approach.direction;
+    let l = approach.lateral();
+    // Travel and offset are relative to the approach origin whatever s0 and lat0 were.
+    let at = |travel: f64, offset: f64| approach.origin + u * travel + l * offset;
+    let contact = match kind {
+        ContactKind::Vertex { vertex } => FirstContact {
+            kind,
+            travel: s[vertex] - s0,
+            point: part.vertices()[vertex],
+            jaw_offset: lat[vertex] - lat0,
+        },
+        ContactKind::JawEnd { end, .. } => {
+            let offset = match end {
+                JawEnd::Plus => hw,
+                JawEnd::Minus => -hw,
+            };
+            FirstContact {
+                kind,
+                travel: best,
+                point: at(best, offset),
+                jaw_offset: offset,
+            }
+        }
+        ContactKind::Flush { edge } => {
+            // Middle of the part of the edge inside the strip.
+            let j = (edge + 1) % n;
+            let (la, lb) = (lat[edge] - lat0, lat[j] - lat0);
+            let lo = la.min(lb).max(-hw);
+            let hi = la.max(lb).min(hw);
+            let mid = 0.5 * (lo + hi);
+            FirstContact {
+                kind,
+                travel: best,
+                point: at(best, mid),
+                jaw_offset: mid,
+            }
+        }
+    };
+    Ok(contact)
+}
+
+#[inline(always)]
+fn crosses(la: f64, lb: f64, side: f64) -> bool {
+    (la - side) * (lb - side) < 0.0
+}
+
+#[inline(always)]
+fn crossing_travel(sa: f64, sb: f64, la: f64, lb: f64, side: f64) -> f64 {
+    sa + (sb - sa) * (side - la) / (lb - la)
+}
+
+/// The one edge that every feature lies on, if there is exactly one.
+fn common_edge(part: &Part, features: &[Feature]) -> Option<usize> {
+    let edges_of = |f: &Feature| -> [Option<usize>; 2] {
+        match *f {
+            Feature::Vertex(v) => [Some(part.edge_before(v)), Some(v)],
+            Feature::Crossing(e, _) => [Some(e), None],
+        }
+    };
+    let first = edges_of(&features[0]);
+    let mut common: Vec<usize> = first
+        .iter()
+        .flatten()
+        .copied()
+        .filter(|e| features[1..].iter().all(|f| edges_of(f).contains(&Some(*e))))
+        .collect();
+    common.dedup();
+    match common.as_slice() {
+        [e] => Some(*e),
+        _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn square() -> Part {
+        Part::new(
+            vec![
+                Point::new(0.0, 0.0),
+                Point::new(10.0, 0.0),
+                Point::new(10.0, 10.0),
+                Point::new(0.0, 10.0),
+            ],
+            Point::new(5.0, 5.0),
+        )
+    }
+
+    #[test]
+    fn straight_push_on_an_edge_is_flush() {
+        let a = Approach {
+            origin: Point::new(5.0, 0.0),
+            direction: Vector::new(0.0, 1.0),
+        };
+        let c = first_contact(&square(), &a, 2.0, 1e-9).unwrap();
+        assert_eq!(c.kind, ContactKind::Flush { edge: 0 });
+        assert_eq!(c.travel, 0.0);
+        assert_eq!(c.point, Point::new(5.0, 0.0));
+    }
+
+    #[test]
+    fn a_tilted_jaw_touches_with_one_end() {
+        let a = Approach {
+            origin: Point::new(5.0, 0.0),
+            direction: Vector::new(0.2f64.sin(), 0.2f64.cos()),
+        };
+        let c = first_contact(&square(), &a, 2.0, 1e-9).unwrap();
+        assert!(matches!(c.kind, ContactKind::JawEnd { edge: 0, .. }), "{c:?}");
+        assert!(c.point.y.abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_diagonal_approach_meets_the_corner_vertex() {
+        let d = Vector::new(1.0, 1.0).normalize();
+        let a = Approach {
+            origin: Point::new(0.0, 0.0),
+            direction: d,
+        };
+        let c = first_contact(&square(), &a, 2.0, 1e-9).unwrap();
+        assert_eq!(c.kind, ContactKind::Vertex { vertex: 0 });
+        assert!(c.travel.abs() < 1e-12 && c.jaw_offset.abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_jaw_beside_the_part_misses() {
+        let a = Approach {
+            origin: Point::new(20.0, 0.0),
+            direction: Vector::new(0.0, 1.0),
+        };
+        assert_eq!(first_contact(&square(), &a, 2.0, 1e-9), Err(ContactFailure::Missed));
+    }
+
+    #[test]
+    fn two_prongs_touching_together_are_ambiguous() {
+        // A U shape opening downwards: both prong tips touch a wide jaw at once.
+        let u = Part::new(
+            vec![
+                Point::new(0.0, 0.0),
+                Point::new(2.0, 0.0),
+                Point::new(2.0, 5.0),
+                Point::new(8.0, 5.0),
+                Point::new(8.0, 0.0),
+                Point::new(10.0, 0.0),
+                Point::new(10.0, 10.0),
+                Point::new(0.0, 10.0),
+            ],
+            Point::new(5.0, 7.0),
+        );
+        let a = Approach {
+            origin: Point::new(5.0, 0.0),
+            direction: Vector::new(0.0, 1.0),
+        };
+        assert!(matches!(
+            first_contact(&u, &a, 6.0, 1e-9),
+            Err(ContactFailure::Ambiguous { .. })
+        ));
+    }
+}

@@ -1,0 +1,260 @@
+//! Grasp mechanics on one shape: jaw 1's first contact, the zero-slip push,
+//! grouping by aligned edge, and jaw 2's force closure.
+//!
+//! [`evaluate_shape`] is the planner's inner loop: it evaluates every
+//! candidate grasp on one (perturbed) shape. [`evaluate_reference`] does the
+//! same one configuration at a time, without any sharing, and exists to check
+//! the fast path. [`explain`] evaluates one configuration and keeps every
+//! intermediate number.
+
+pub mod closure;
+pub mod contact;
+pub mod explain;
+pub mod part;
+pub mod push;
+
+use crate::candidates::CandidateSet;
+use closure::{ClosureFailure, EdgeFrame, close_jaw_two};
+use contact::{Approach, ContactFailure, first_contact, first_contact_projected};
+use part::Part;
+use push::{PushFailure, PushGeometry, PushParams, push_geometry};
+
+/// The outcome of one (grasp, shape) evaluation: success or the first reason
+/// it failed. The numeric codes are stable (they are logged).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[repr(u8)]
+pub enum Verdict {
+    /// Zero-slip push and force closure.
+    ForceClosure = 0,
+    /// Jaw 1 misses the part.
+    Missed = 1,
+    /// Jaw 1 touches several features at once (degenerate).
+    AmbiguousContact = 2,
+    /// The centre of mass is on the push line (degenerate).
+    CenterOfMassOnPushLine = 3,
+    /// No edge at the contact vertex turns flush.
+    NoAligningEdge = 4,
+    /// Z1 failed.
+    CenterOfMassBehindEdge = 5,
+    /// Z3 failed.
+    RotatesAway = 6,
+    /// Z2 failed.
+    Slips = 7,
+    /// Z4 failed.
+    UnstableFlush = 8,
+    /// Z5 failed.
+    Obstructed = 9,
+    /// Jaw 2 finds nothing between the jaws (degenerate).
+    NothingBetweenJaws = 10,
+    /// Neither force-closure condition holds.
+    NotClosed = 11,
+    /// The shape itself was rejected (invalid perturbation under the reject policy).
+    InvalidShape = 12,
+}
+
+impl Verdict {
+    /// All verdicts, in code order.
+    pub const ALL: [Verdict; 13] = [
+        Verdict::ForceClosure,
+        Verdict::Missed,
+        Verdict::AmbiguousContact,
+        Verdict::CenterOfMassOnPushLine,
+        Verdict::NoAligningEdge,
+        Verdict::CenterOfMassBehindEdge,
+        Verdict::RotatesAway,
+        Verdict::Slips,
+        Verdict::UnstableFlush,
+        Verdict::Obstructed,
+        Verdict::NothingBetweenJaws,
+        Verdict::NotClosed,
+        Verdict::InvalidShape,
+    ];
+
+    /// The stable numeric code.
+    pub fn code(self) -> u8 {
+        self as u8
+    }
+
+    /// The verdict with numeric code `code`, if any.
+    pub fn from_code(code: u8) -> Option<Verdict> {
+        Verdict::ALL.get(code as usize).copied()
+    }
+
+    /// Whether this is a success.
+    pub fn is_success(self) -> bool {
+        self == Verdict::ForceClosure
+    }
+
+    /// A short human-readable reason.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Verdict::ForceClosure => "zero-slip push and force closure",
+            Verdict::Missed => "jaw 1 misses the part",
+            Verdict::AmbiguousContact => "jaw 1 touches several features at once",
+            Verdict::CenterOfMassOnPushLine => "centre of mass on the push line",
+            Verdict::NoAligningEdge => "no edge at the contact vertex turns flush",
+            Verdict::CenterOfMassBehindEdge => "centre of mass behind the aligning edge (Z1)",
+            Verdict::RotatesAway => "the part turns away from alignment (Z3)",
+            Verdict::Slips => "contact outside the inverse friction cone: slips (Z2)",
+            Verdict::UnstableFlush => "centre of mass not over the final contact section (Z4)",
+            Verdict::Obstructed => "the turning jaw is obstructed (Z5)",
+            Verdict::NothingBetweenJaws => "nothing between the jaws",
+            Verdict::NotClosed => "no force-closure condition holds for jaw 2",
+            Verdict::InvalidShape => "invalid (self-intersecting) shape rejected",
+        }
+    }
+}
+
+impl From<ContactFailure> for Verdict {
+    fn from(f: ContactFailure) -> Verdict {
+        match f {
+            ContactFailure::Missed => Verdict::Missed,
+            ContactFailure::Ambiguous { .. } => Verdict::AmbiguousContact,
+        }
+    }
+}
+
+impl From<PushFailure> for Verdict {
+    fn from(f: PushFailure) -> Verdict {
+        match f {
+            PushFailure::CenterOfMassOnPushLine => Verdict::CenterOfMassOnPushLine,
+            PushFailure::NoAligningEdge => Verdict::NoAligningEdge,
+            PushFailure::CenterOfMassBehindEdge { .. } => Verdict::CenterOfMassBehindEdge,
+            PushFailure::RotatesAway { .. } => Verdict::RotatesAway,
+            PushFailure::Slips { .. } => Verdict::Slips,
+            PushFailure::UnstableFlush { .. } => Verdict::UnstableFlush,
+            PushFailure::Obstructed { .. } => Verdict::Obstructed,
+        }
+    }
+}
+
+impl From<ClosureFailure> for Verdict {
+    fn from(f: ClosureFailure) -> Verdict {
+        match f {
+            ClosureFailure::NothingBetweenJaws => Verdict::NothingBetweenJaws,
+            ClosureFailure::NotClosed => Verdict::NotClosed,
+        }
+    }
+}
+
+/// No aligned edge (the push never reached alignment).
+pub const NO_EDGE: u16 = u16::MAX;
+
+/// The result of one (grasp, shape) evaluation, small enough to log for every pair.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+pub struct Outcome {
+    pub verdict: Verdict,
+    /// The edge jaw 1 ended flush on, or [`NO_EDGE`].
+    pub aligned_edge: u16,
+}
+
+impl Outcome {
+    /// A failure before any edge was aligned.
+    pub fn failed(verdict: Verdict) -> Outcome {
+        Outcome {
+            verdict,
+            aligned_edge: NO_EDGE,
+        }
+    }
+}
+
+/// Reusable buffers for [`evaluate_shape`] (one per thread).
+#[derive(Debug, Default)]
+pub struct Scratch {
+    s: Vec<f64>,
+    lat: Vec<f64>,
+    pending: Vec<(usize, usize, PushGeometry)>,
+}
+
+/// Evaluates every candidate of `candidates` on `part`, writing one outcome
+/// per candidate (in candidate order) into `out`.
+///
+/// Candidates that share an approach direction share one projection of the
+/// part; configurations that align the same edge share one [`EdgeFrame`].
+pub fn evaluate_shape(
+    candidates: &CandidateSet,
+    part: &Part,
+    params: &PushParams,
+    scratch: &mut Scratch,
+    out: &mut [Outcome],
+) {
+    let Scratch { s, lat, pending } = scratch;
+    pending.clear();
+    for group in candidates.direction_groups() {
+        let (u, l) = (group.direction, crate::geometry::perp(group.direction));
+        s.clear();
+        lat.clear();
+        for v in part.vertices() {
+            s.push(v.coords.dot(&u));
+            lat.push(v.coords.dot(&l));
+        }
+        for &index in &group.members {
+            let candidate = &candidates.grasps()[index];
+            let approach = Approach {
+                origin: candidate.point,
+                direction: u,
+            };
+            let (s0, lat0) = (candidate.point.coords.dot(&u), candidate.point.coords.dot(&l));
+            let contact = match first_contact_projected(part, &approach, s, lat, s0, lat0, params.half_width, params.tolerance) {
+                Ok(c) => c,
+                Err(f) => {
+                    out[index] = Outcome::failed(f.into());
+                    continue;
+                }
+            };
+            match push_geometry(part, &contact, u, params) {
+                Ok(geometry) => match geometry.check(part, &contact, params) {
+                    Ok(()) => pending.push((geometry.edge, index, geometry)),
+                    Err(f) => out[index] = Outcome { verdict: f.into(), aligned_edge: geometry.edge as u16 },
+                },
+                Err(f) => out[index] = Outcome::failed(f.into()),
+            }
+        }
+    }
+    // Similar configurations: every zero-slip push that aligns the same edge.
+    pending.sort_unstable_by_key(|&(edge, index, _)| (edge, index));
+    for same_edge in pending.chunk_by(|a, b| a.0 == b.0) {
+        let frame = EdgeFrame::new(part, same_edge[0].0);
+        for (edge, index, geometry) in same_edge {
+            let verdict = match close_jaw_two(&frame, part, geometry, params.friction, params.tolerance).verdict(params.tolerance) {
+                Ok(_) => Verdict::ForceClosure,
+                Err(f) => f.into(),
+            };
+            out[*index] = Outcome { verdict, aligned_edge: *edge as u16 };
+        }
+    }
+}
+
+/// The reference evaluation: each candidate on its own, nothing shared.
+///
+/// Same verdicts as [`evaluate_shape`] (property-tested); slower.
+pub fn evaluate_reference(candidates: &CandidateSet, part: &Part, params: &PushParams) -> Vec<Outcome> {
+    candidates
+        .grasps()
+        .iter()
+        .map(|candidate| evaluate_one(part, &Approach { origin: candidate.point, direction: candidate.direction }, params))
+        .collect()
+}
+
+/// Evaluates one jaw-1 approach on one shape.
+pub fn evaluate_one(part: &Part, approach: &Approach, params: &PushParams) -> Outcome {
+    let contact = match first_contact(part, approach, params.half_width, params.tolerance) {
+        Ok(c) => c,
+        Err(f) => return Outcome::failed(f.into()),
+    };
+    let geometry = match push_geometry(part, &contact, approach.direction, params) {
+        Ok(g) => g,
+        Err(f) => return Outcome::failed(f.into()),
+    };
+    let aligned_edge = geometry.edge as u16;
+    if let Err(f) = geometry.check(part, &contact, params) {
+        return Outcome { verdict: f.into(), aligned_edge };
+    }
+    let frame = EdgeFrame::new(part, geometry.edge);
+    let verdict = match close_jaw_two(&frame, part, &geometry, params.friction, params.tolerance).verdict(params.tolerance) {
+        Ok(_) => Verdict::ForceClosure,
+        Err(f) => f.into(),
+    };
+    Outcome { verdict, aligned_edge }
+}

@@ -1,0 +1,108 @@
+//! The shape being grasped in one evaluation: a nominal or perturbed outline
+//! plus its centre of mass, with per-edge data computed once.
+
+use crate::geometry::{self, Point, Vector, perp};
+
+/// One edge of a [`Part`], from vertex `i` to vertex `i + 1`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EdgeData {
+    /// Start point `a`.
+    pub start: Point,
+    /// Unit tangent from start to end.
+    pub tangent: Vector,
+    /// Unit inward normal: the tangent turned +90 degrees (interior on the left).
+    pub inward_normal: Vector,
+    /// Edge length.
+    pub length: f64,
+}
+
+/// Whether a part outline can be evaluated as it is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ShapeValidity {
+    /// Simple and counter-clockwise.
+    Simple,
+    /// Two non-adjacent edges touch or cross.
+    SelfIntersecting,
+    /// Simple, but the perturbation turned it clockwise (or flat).
+    Inverted,
+}
+
+/// A part outline (vertex order as in the nominal polygon) with its centre of mass.
+#[derive(Debug, Clone)]
+pub struct Part {
+    vertices: Vec<Point>,
+    edges: Vec<EdgeData>,
+    center_of_mass: Point,
+}
+
+impl Part {
+    /// Prepares `vertices` (counter-clockwise for a valid part) and `center_of_mass`.
+    ///
+    /// Zero-length edges get a zero tangent and normal; every condition that
+    /// uses them then fails, which is the conservative outcome.
+    pub fn new(vertices: Vec<Point>, center_of_mass: Point) -> Part {
+        let n = vertices.len();
+        let edges = (0..n)
+            .map(|i| {
+                let a = vertices[i];
+                let b = vertices[(i + 1) % n];
+                let d = b - a;
+                let length = d.norm();
+                let tangent = if length > 0.0 { d / length } else { Vector::zeros() };
+                EdgeData {
+                    start: a,
+                    tangent,
+                    inward_normal: perp(tangent),
+                    length,
+                }
+            })
+            .collect();
+        Part {
+            vertices,
+            edges,
+            center_of_mass,
+        }
+    }
+
+    /// The outline's vertices.
+    pub fn vertices(&self) -> &[Point] {
+        &self.vertices
+    }
+
+    /// Number of vertices (and edges).
+    pub fn len(&self) -> usize {
+        self.vertices.len()
+    }
+
+    /// Whether the outline has no vertices (never true for planner inputs).
+    pub fn is_empty(&self) -> bool {
+        self.vertices.is_empty()
+    }
+
+    /// Per-edge data; edge `i` starts at vertex `i`.
+    pub fn edges(&self) -> &[EdgeData] {
+        &self.edges
+    }
+
+    /// The centre of mass used by the push mechanics.
+    pub fn center_of_mass(&self) -> Point {
+        self.center_of_mass
+    }
+
+    /// Index of the edge before vertex `i` (the edge that ends at `i`).
+    pub fn edge_before(&self, i: usize) -> usize {
+        (i + self.len() - 1) % self.len()
+    }
+
+    /// Classifies the outline as simple, self-intersecting or inverted.
+    pub fn validity(&self) -> ShapeValidity {
+        if geometry::first_self_intersection(&self.vertices).is_some() {
+            ShapeValidity::SelfIntersecting
+        } else if geometry::signed_area(&self.vertices) <= 0.0 {
+            ShapeValidity::Inverted
+        } else {
+            ShapeValidity::Simple
+        }
+    }
+}

@@ -1,0 +1,350 @@
+//! The zero-slip push: from jaw 1's first contact to an edge lying flush on the jaw.
+//!
+//! Everything is measured in the frame of the aligning edge `e = (a -> b)` of
+//! the (counter-clockwise) part: `x` along the unit tangent `t` from `a`, `y`
+//! along the inward normal `n`. The centre of mass `c` has foot
+//! `g = (c - a) . t` and height `r = (c - a) . n`; the contact point `p` has
+//! `d = (p - a) . t`. The contact angle `phi` is the signed angle from `n` to
+//! the push direction `u` (how far the jaw still has to turn, relative to the
+//! part, to lie flush on `e`).
+//!
+//! The conditions (see `docs/algorithm.md` for the derivation):
+//!
+//! * **Z1** `r > 0`: the centre of mass is on the interior side of `e`.
+//! * **Z3, rotates towards alignment**: the part turns about `p` in the sense
+//!   that closes the gap between `e` and the jaw: `d > g + r tan(phi)` for
+//!   `phi > 0`, `d < g + r tan(phi)` for `phi < 0`.
+//! * **Z2, no slip**: the line from `p` to the centre of mass stays inside the
+//!   friction cone about the jaw normal during the whole rotation, which
+//!   reduces to `d <= b2 = g + mu r` for `phi > 0` and `d >= b1 = g - mu r` for
+//!   `phi < 0` (the inverse friction cone cut by the edge line).
+//! * **Z4, stable flush push**: once flush, the jaw covers the contact section
+//!   `S1 = [max(0, lo), min(|e|, hi)]` of `e` (`[lo, hi]` the jaw's final span,
+//!   fixed because the contact does not slip), and the foot `g` lies in `S1`.
+//! * **Z5, unobstructed**: the half of the jaw that swings towards the part
+//!   sweeps a circular sector about `p`; no other edge may enter it. (The other
+//!   half swings back into the strip the jaw has just travelled through, which
+//!   the first contact already proved empty.)
+
+use super::contact::{ContactKind, FirstContact};
+use super::part::Part;
+use crate::geometry::{Point, Vector, cross, signed_angle};
+
+/// Parameters of the push mechanics.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PushParams {
+    /// Coulomb friction coefficient between jaw and part.
+    pub friction: f64,
+    /// Half the gripper jaw width.
+    pub half_width: f64,
+    /// Length tolerance for touching and degenerate cases.
+    pub tolerance: f64,
+    /// Whether Z4 (centre-of-mass foot over the contact section) is required.
+    pub require_stable_flush: bool,
+}
+
+/// A contact whose push geometry is known: the aligning edge and its numbers.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PushGeometry {
+    /// The edge that ends flush on jaw 1.
+    pub edge: usize,
+    /// Contact angle in radians (0 for a flush first contact).
+    pub contact_angle: f64,
+    /// Contact position along the edge.
+    pub d: f64,
+    /// Foot of the perpendicular from the centre of mass.
+    pub g: f64,
+    /// Distance of the centre of mass from the edge line.
+    pub r: f64,
+    /// Inverse friction cone bounds on the edge line: `g - mu r`, `g + mu r`.
+    pub b1: f64,
+    pub b2: f64,
+    /// The rotation bound `g + r tan(phi)`.
+    pub rotation_bound: f64,
+    /// Jaw 1's final span along the edge.
+    pub jaw_span: (f64, f64),
+    /// The part of the edge jaw 1 covers when flush (`S1`).
+    pub contact_section: (f64, f64),
+    /// The pivot (contact point) in world coordinates.
+    pub pivot: Point,
+    /// Edge length.
+    pub edge_length: f64,
+}
+
+/// Why a contact does not give a zero-slip push.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum PushFailure {
+    /// The centre of mass is on the push line: the part does not turn (degenerate).
+    CenterOfMassOnPushLine,
+    /// The contact vertex has no incident edge that the rotation brings flush.
+    NoAligningEdge,
+    /// Z1: the centre of mass is not on the interior side of the aligning edge.
+    CenterOfMassBehindEdge { edge: usize, r: f64 },
+    /// Z3: the part turns away from alignment.
+    RotatesAway { edge: usize, d: f64, bound: f64 },
+    /// Z2: the contact slips (outside the inverse friction cone).
+    Slips { edge: usize, d: f64, b1: f64, b2: f64 },
+    /// Z4: once flush, the centre of mass foot is outside the contact section.
+    UnstableFlush { edge: usize, g: f64, lo: f64, hi: f64 },
+    /// Z5: another edge is in the way of the rotating jaw.
+    Obstructed { edge: usize, by_edge: usize },
+}
+
+/// The edge that the contact will align, with all the numbers of Fig. 3.
+pub fn push_geometry(
+    part: &Part,
+    contact: &FirstContact,
+    direction: Vector,
+    params: &PushParams,
+) -> Result<PushGeometry, PushFailure> {
+    let p = contact.point;
+    let edge = match contact.kind {
+        ContactKind::Flush { edge } | ContactKind::JawEnd { edge, .. } => edge,
+        ContactKind::Vertex { vertex } => {
+            // The part turns about p in the sense given by the side of the push
+            // line the centre of mass is on (counter-clockwise when on the left).
+            let lateral = cross(direction, part.center_of_mass() - p);
+            if lateral.abs() <= params.tolerance {
+                return Err(PushFailure::CenterOfMassOnPushLine);
+            }
+            // A counter-clockwise turn of the part closes the gap to the edge
+            // with phi > 0, which for a contact vertex is the edge ending there.
+            let (before, after) = (part.edge_before(vertex), vertex);
+            let chosen = if lateral > 0.0 { before } else { after };
+            let phi = signed_angle(part.edges()[chosen].inward_normal, direction);
+            if (phi > 0.0) != (lateral > 0.0) || phi.abs() >= std::f64::consts::FRAC_PI_2 {
+                return Err(PushFailure::NoAligningEdge);
+            }
+            chosen
+        }
+    };
+    let e = part.edges()[edge];
+    let phi = match contact.kind {
+        ContactKind::Flush { .. } => 0.0,
+        _ => signed_angle(e.inward_normal, direction),
+    };
+    let d = match contact.kind {
+        ContactKind::Vertex { vertex } if vertex == edge => 0.0,
+        ContactKind::Vertex { .. } => e.length,
+        _ => (p - e.start).dot(&e.tangent),
+    };
+    let to_com = part.center_of_mass() - e.start;
+    let g = to_com.dot(&e.tangent);
+    let r = to_com.dot(&e.inward_normal);
+    // Jaw offsets map to edge coordinates as x = d + offset_p - offset.
+    let centre = d + contact.jaw_offset;
+    let jaw_span = (centre - params.half_width, centre + params.half_width);
+    let contact_section = (jaw_span.0.max(0.0), jaw_span.1.min(e.length));
+    Ok(PushGeometry {
+        edge,
+        contact_angle: phi,
+        d,
+        g,
+        r,
+        b1: g - params.friction * r,
+        b2: g + params.friction * r,
+        rotation_bound: g + r * phi.tan(),
+        jaw_span,
+        contact_section,
+        pivot: p,
+        edge_length: e.length,
+    })
+}
+
+impl PushGeometry {
+    /// Whether the first contact was already flush (no rotation).
+    pub fn is_flush(&self) -> bool {
+        self.contact_angle == 0.0
+    }
+
+    /// Z1: the centre of mass is on the interior side of the edge.
+    pub fn com_inside(&self, tolerance: f64) -> bool {
+        self.r > tolerance
+    }
+
+    /// Z3: the rotation closes the gap between edge and jaw.
+    pub fn rotates_towards_alignment(&self) -> bool {
+        let phi = self.contact_angle;
+        (phi > 0.0 && self.d > self.rotation_bound) || (phi < 0.0 && self.d < self.rotation_bound) || phi == 0.0
+    }
+
+    /// Z2: the contact sticks during the whole rotation.
+    pub fn sticks(&self) -> bool {
+        let phi = self.contact_angle;
+        (phi > 0.0 && self.d <= self.b2) || (phi < 0.0 && self.d >= self.b1) || phi == 0.0
+    }
+
+    /// Z4: the centre of mass foot lies over the final contact section.
+    pub fn stable_flush(&self) -> bool {
+        self.contact_section.0 <= self.g && self.g <= self.contact_section.1
+    }
+
+    /// Z5: the first edge (other than those at the pivot) that the turning jaw
+    /// would hit, if any.
+    pub fn obstruction(&self, part: &Part, contact: &FirstContact, tolerance: f64) -> Option<usize> {
+        let phi = self.contact_angle;
+        if phi == 0.0 {
+            return None;
+        }
+        let e = part.edges()[self.edge];
+        let (t, n) = (e.tangent, e.inward_normal);
+        // The half of the jaw over the edge: offsets lambda from the pivot along
+        // the edge in [lo - d, 0] when phi > 0, [0, hi - d] when phi < 0.
+        let (radius, from, to) = if phi > 0.0 {
+            let (s, c) = phi.sin_cos();
+            (self.d - self.jaw_span.0, (-1.0, 0.0), (-c, -s))
+        } else {
+            let (s, c) = phi.sin_cos();
+            (self.jaw_span.1 - self.d, (c, s), (1.0, 0.0))
+        };
+        if radius <= tolerance {
+            return None;
+        }
+        let sector = Sector {
+            from,
+            to,
+            radius: radius - tolerance,
+            margin: tolerance,
+        };
+        let skip: [usize; 2] = match contact.kind {
+            ContactKind::Vertex { vertex } => [part.edge_before(vertex), vertex],
+            _ => [self.edge, self.edge],
+        };
+        let local = |v: Point| {
+            let w = v - self.pivot;
+            (w.dot(&t), w.dot(&n))
+        };
+        let verts = part.vertices();
+        let count = verts.len();
+        let mut prev = local(verts[0]);
+        for i in 0..count {
+            let next = local(verts[(i + 1) % count]);
+            if !skip.contains(&i) && sector.meets_segment(prev, next) {
+                return Some(i);
+            }
+            prev = next;
+        }
+        None
+    }
+
+    /// Runs Z1-Z5 in order and stops at the first failure.
+    pub fn check(
+        &self,
+        part: &Part,
+        contact: &FirstContact,
+        params: &PushParams,
+    ) -> Result<(), PushFailure> {
+        let edge = self.edge;
+        if !self.com_inside(params.tolerance) {
+            return Err(PushFailure::CenterOfMassBehindEdge { edge, r: self.r });
+        }
+        if !self.rotates_towards_alignment() {
+            return Err(PushFailure::RotatesAway {
+                edge,
+                d: self.d,
+                bound: self.rotation_bound,
+            });
+        }
+        if !self.sticks() {
+            return Err(PushFailure::Slips {
+                edge,
+                d: self.d,
+                b1: self.b1,
+                b2: self.b2,
+            });
+        }
+        if params.require_stable_flush && !self.stable_flush() {
+            return Err(PushFailure::UnstableFlush {
+                edge,
+                g: self.g,
+                lo: self.contact_section.0,
+                hi: self.contact_section.1,
+            });
+        }
+        if let Some(by_edge) = self.obstruction(part, contact, params.tolerance) {
+            return Err(PushFailure::Obstructed { edge, by_edge });
+        }
+        Ok(())
+    }
+}
+
+/// A convex circular sector at the origin, shrunk inwards by `margin`: the
+/// points within `radius` that are at least `margin` left of `from` and right
+/// of `to` (the sector turns counter-clockwise from `from` to `to`, by less
+/// than a half turn).
+struct Sector {
+    from: (f64, f64),
+    to: (f64, f64),
+    radius: f64,
+    margin: f64,
+}
+
+impl Sector {
+    /// Whether the segment `[p, q]` meets the sector.
+    fn meets_segment(&self, p: (f64, f64), q: (f64, f64)) -> bool {
+        let (mut lo, mut hi) = (0.0f64, 1.0f64);
+        // Clip against the two half-planes, both linear along the segment.
+        let side = |d: (f64, f64), v: (f64, f64)| d.0 * v.1 - d.1 * v.0;
+        for (fp, fq) in [
+            (side(self.from, p) - self.margin, side(self.from, q) - self.margin),
+            (-side(self.to, p) - self.margin, -side(self.to, q) - self.margin),
+        ] {
+            if !clip_linear(fp, fq, &mut lo, &mut hi) {
+                return false;
+            }
+        }
+        // Clip against the disk: |p + s (q - p)|^2 <= radius^2.
+        let (dx, dy) = (q.0 - p.0, q.1 - p.1);
+        let a = dx * dx + dy * dy;
+        let b = 2.0 * (p.0 * dx + p.1 * dy);
+        let c = p.0 * p.0 + p.1 * p.1 - self.radius * self.radius;
+        if a == 0.0 {
+            return c <= 0.0;
+        }
+        let disc = b * b - 4.0 * a * c;
+        if disc < 0.0 {
+            return false;
+        }
+        let root = disc.sqrt();
+        let (s0, s1) = ((-b - root) / (2.0 * a), (-b + root) / (2.0 * a));
+        lo.max(s0) <= hi.min(s1)
+    }
+}
+
+/// Restricts `[lo, hi]` to where the linear function from `fp` (at 0) to `fq`
+/// (at 1) is non-negative. Returns false when nothing is left.
+fn clip_linear(fp: f64, fq: f64, lo: &mut f64, hi: &mut f64) -> bool {
+    if fp < 0.0 && fq < 0.0 {
+        return false;
+    }
+    if fp < 0.0 {
+        *lo = lo.max(fp / (fp - fq));
+    } else if fq < 0.0 {
+        *hi = hi.min(fp / (fp - fq));
+    }
+    lo <= hi
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sector_meets_a_segment_crossing_it() {
+        let angle = 0.5f64;
+        let s = Sector {
+            from: (1.0, 0.0),
+            to: (angle.cos(), angle.sin()),
+            radius: 10.0,
+            margin: 1e-9,
+        };
+        assert!(s.meets_segment((5.0, -1.0), (5.0, 1.0)));
+        assert!(!s.meets_segment((11.0, -1.0), (11.0, 5.0)));
+        assert!(!s.meets_segment((-5.0, -1.0), (-5.0, 1.0)));
+        // Entirely inside.
+        assert!(s.meets_segment((4.0, 0.5), (5.0, 0.6)));
+        // Along the boundary ray (touching only) does not count.
+        assert!(!s.meets_segment((1.0, 0.0), (3.0, 0.0)));
+    }
+}

@@ -1,0 +1,259 @@
+//! The planner as a fold: evaluate perturbation `k` for `k = 0, 1, ...` (in
+//! any order, on any number of threads), then aggregate the evaluations in
+//! `k` order. The result is bit-identical however the evaluations ran.
+
+use rayon::prelude::*;
+
+use crate::mechanics::part::{Part, ShapeValidity};
+use crate::mechanics::{Outcome, Scratch, Verdict, evaluate_shape};
+use crate::model::{InvalidShapes, ObjectModel};
+use crate::quality::{Convergence, GraspQuality, QualityAccumulator};
+use crate::uncertainty::{Perturbation, perturb};
+
+/// The evaluation of every candidate on one perturbed shape.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ShapeEvaluation {
+    /// Perturbation index `k`.
+    pub k: u64,
+    pub validity: ShapeValidity,
+    pub log_density: f64,
+    /// One outcome per candidate, in candidate order.
+    pub outcomes: Vec<Outcome>,
+}
+
+impl ObjectModel {
+    /// Perturbation `k` of this model's nominal shape.
+    pub fn perturbation(&self, k: u64) -> Perturbation {
+        perturb(self.nominal.vertices(), self.center_of_mass, &self.uncertainty, self.params.seed, k)
+    }
+
+    /// Evaluates every candidate on `perturbation`.
+    pub fn evaluate(&self, perturbation: &Perturbation, scratch: &mut Scratch) -> ShapeEvaluation {
+        let part = Part::new(perturbation.vertices.clone(), perturbation.center_of_mass);
+        let validity = part.validity();
+        let mut outcomes = vec![Outcome::failed(Verdict::InvalidShape); self.candidates.len()];
+        if validity == ShapeValidity::Simple || self.params.invalid_shapes == InvalidShapes::Evaluate {
+            evaluate_shape(&self.candidates, &part, &self.push, scratch, &mut outcomes);
+        }
+        ShapeEvaluation {
+            k: perturbation.index,
+            validity,
+            log_density: perturbation.log_density,
+            outcomes,
+        }
+    }
+
+    /// Samples and evaluates perturbation `k`.
+    pub fn evaluate_k(&self, k: u64, scratch: &mut Scratch) -> ShapeEvaluation {
+        self.evaluate(&self.perturbation(k), scratch)
+    }
+
+    /// Every candidate on the nominal shape itself (the planner that ignores uncertainty).
+    pub fn evaluate_nominal(&self) -> Vec<Outcome> {
+        let part = Part::new(self.nominal.vertices().to_vec(), self.center_of_mass);
+        let mut outcomes = vec![Outcome::failed(Verdict::Missed); self.candidates.len()];
+        evaluate_shape(&self.candidates, &part, &self.push, &mut Scratch::default(), &mut outcomes);
+        outcomes
+    }
+}
+
+/// Counts of perturbed shapes by validity.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct ShapeCounts {
+    pub simple: u64,
+    pub self_intersecting: u64,
+    pub inverted: u64,
+}
+
+/// The paper's section V-B comparison with a planner that ignores uncertainty.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct NominalComparison {
+    /// Candidates predicted to reach force closure on the nominal shape.
+    pub force_closure: Vec<usize>,
+    /// How many of them are also best under uncertainty (`Q = Q*`).
+    pub also_best: usize,
+    /// `also_best` as a fraction of `force_closure` (0 when there are none).
+    pub fraction_best: f64,
+    /// Their mean `Q` divided by `Q*` (`None` when there are none or `Q* = 0`).
+    pub mean_q_relative: Option<f64>,
+}
+
+/// The result of a planning run.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PlanReport {
+    /// Perturbations folded into the result.
+    pub perturbations: u64,
+    /// Whether the stop rule ended the run before `N`.
+    pub stopped_early: bool,
+    /// Every grasp's quality, in candidate order.
+    pub grasps: Vec<GraspQuality>,
+    /// `g*` (`None` when there are no candidates).
+    pub best: Option<usize>,
+    /// `Q*` in percent.
+    pub q_star: f64,
+    /// `Q*(n)` and `g*(n)` for every prefix.
+    pub convergence: Convergence,
+    /// The nominal-planner comparison.
+    pub nominal: NominalComparison,
+    /// Perturbed shapes by validity.
+    pub shapes: ShapeCounts,
+    /// For each candidate, how often each verdict occurred (indexed by verdict code).
+    pub verdict_counts: Vec<[u32; Verdict::ALL.len()]>,
+}
+
+impl PlanReport {
+    /// Candidate indices ranked by `Q` (descending; lower index first on ties).
+    pub fn ranking(&self) -> Vec<usize> {
+        let mut order: Vec<usize> = (0..self.grasps.len()).collect();
+        order.sort_by(|&a, &b| self.grasps[b].q.total_cmp(&self.grasps[a].q).then(a.cmp(&b)));
+        order
+    }
+
+    /// The most frequent failure of candidate `i`, if it ever failed.
+    pub fn main_failure(&self, i: usize) -> Option<Verdict> {
+        let counts = &self.verdict_counts[i];
+        (1..counts.len())
+            .filter(|&c| counts[c] > 0)
+            .max_by_key(|&c| (counts[c], std::cmp::Reverse(c)))
+            .and_then(|c| Verdict::from_code(c as u8))
+    }
+}
+
+/// The aggregation fold: feed evaluations in `k` order, then [`Aggregator::finish`].
+#[derive(Debug, Clone)]
+pub struct Aggregator {
+    quality: QualityAccumulator,
+    stop_rule: crate::stopping::StopRule,
+    limit: u64,
+    shapes: ShapeCounts,
+    verdict_counts: Vec<[u32; Verdict::ALL.len()]>,
+    stopped: bool,
+}
+
+impl Aggregator {
+    /// A fold for `model`'s candidates, weighting and stop rule.
+    pub fn new(model: &ObjectModel) -> Aggregator {
+        let grasps = model.candidates.len();
+        Aggregator {
+            quality: QualityAccumulator::new(grasps, model.params.weighting),
+            stop_rule: model.params.stop_rule,
+            limit: model.params.perturbations as u64,
+            shapes: ShapeCounts::default(),
+            verdict_counts: vec![[0; Verdict::ALL.len()]; grasps],
+            stopped: false,
+        }
+    }
+
+    /// The next `k` the fold expects.
+    pub fn next_k(&self) -> u64 {
+        self.quality.evaluations()
+    }
+
+    /// Whether the fold is complete (all `N` folded, or the stop rule fired).
+    pub fn is_done(&self) -> bool {
+        self.stopped || self.next_k() >= self.limit
+    }
+
+    /// Whether the stop rule ended the fold early.
+    pub fn stopped_early(&self) -> bool {
+        self.stopped
+    }
+
+    /// The statistics so far.
+    pub fn quality(&self) -> &QualityAccumulator {
+        &self.quality
+    }
+
+    /// Folds the evaluation of perturbation `next_k()`. Evaluations for other
+    /// `k`, or after the fold is done, are ignored and `false` is returned.
+    pub fn add(&mut self, evaluation: &ShapeEvaluation) -> bool {
+        if self.is_done() || evaluation.k != self.next_k() || evaluation.outcomes.len() != self.verdict_counts.len() {
+            return false;
+        }
+        match evaluation.validity {
+            ShapeValidity::Simple => self.shapes.simple += 1,
+            ShapeValidity::SelfIntersecting => self.shapes.self_intersecting += 1,
+            ShapeValidity::Inverted => self.shapes.inverted += 1,
+        }
+        for (counts, outcome) in self.verdict_counts.iter_mut().zip(&evaluation.outcomes) {
+            counts[outcome.verdict.code() as usize] += 1;
+        }
+        self.quality.add(&evaluation.outcomes, evaluation.log_density);
+        if self.next_k() < self.limit && self.stop_rule.should_stop(&self.quality) {
+            self.stopped = true;
+        }
+        true
+    }
+
+    /// The report, with the nominal-shape outcomes for the section V-B comparison.
+    pub fn finish(self, nominal: &[Outcome]) -> PlanReport {
+        let grasps = self.quality.grasps();
+        let (best, q_star) = if grasps.is_empty() {
+            (None, 0.0)
+        } else {
+            let (b, q) = self.quality.best();
+            (Some(b), q)
+        };
+        let force_closure: Vec<usize> = nominal
+            .iter()
+            .enumerate()
+            .filter(|(_, o)| o.verdict.is_success())
+            .map(|(i, _)| i)
+            .collect();
+        let also_best = force_closure.iter().filter(|&&i| grasps[i].q == q_star).count();
+        let mean_q = force_closure.iter().map(|&i| grasps[i].q).sum::<f64>() / force_closure.len().max(1) as f64;
+        let nominal = NominalComparison {
+            fraction_best: if force_closure.is_empty() {
+                0.0
+            } else {
+                also_best as f64 / force_closure.len() as f64
+            },
+            mean_q_relative: (!force_closure.is_empty() && q_star > 0.0).then(|| mean_q / q_star),
+            also_best,
+            force_closure,
+        };
+        PlanReport {
+            perturbations: self.quality.evaluations(),
+            stopped_early: self.stopped,
+            grasps,
+            best,
+            q_star,
+            convergence: self.quality.convergence().clone(),
+            nominal,
+            shapes: self.shapes,
+            verdict_counts: self.verdict_counts,
+        }
+    }
+}
+
+/// Runs the whole planner on `model` using the current rayon thread pool.
+///
+/// ```
+/// use pushgrasp_core::{plan, ObjectModel, PlanParams, Point};
+/// let rect = [Point::new(0.0, 0.0), Point::new(300.0, 0.0), Point::new(300.0, 120.0), Point::new(0.0, 120.0)];
+/// let params = PlanParams { perturbations: 20, ..PlanParams::default() };
+/// let report = plan(&ObjectModel::build(&rect, None, params).unwrap());
+/// assert_eq!(report.perturbations, 20);
+/// assert!(report.q_star > 50.0); // a rectangle is easy to grasp
+/// ```
+pub fn plan(model: &ObjectModel) -> PlanReport {
+    let mut aggregator = Aggregator::new(model);
+    let limit = model.params.perturbations as u64;
+    // Batches bound memory and let a stop rule end the run; results do not depend on the size.
+    let batch = (16 * rayon::current_num_threads()).max(64) as u64;
+    let mut start = 0;
+    while start < limit && !aggregator.is_done() {
+        let end = (start + batch).min(limit);
+        let evaluations: Vec<ShapeEvaluation> = (start..end)
+            .into_par_iter()
+            .map_init(Scratch::default, |scratch, k| model.evaluate_k(k, scratch))
+            .collect();
+        for evaluation in &evaluations {
+            if !aggregator.add(evaluation) {
+                break;
+            }
+        }
+        start = end;
+    }
+    aggregator.finish(&model.evaluate_nominal())
+}

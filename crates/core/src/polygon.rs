@@ -1,0 +1,305 @@
+//! Validated simple polygons: the planner's model of an extruded part outline.
+
+use crate::geometry::{self, Point};
+
+/// Why a list of vertices is not a usable part outline.
+///
+/// Vertex and edge numbers refer to the caller's input order, counting from 0;
+/// edge `i` runs from vertex `i` to the next distinct vertex.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum PolygonError {
+    #[error("a polygon needs at least 3 vertices, got {count}")]
+    TooFewVertices { count: usize },
+    #[error("vertex {vertex} has a non-finite coordinate ({x}, {y})")]
+    NonFinite { vertex: usize, x: f64, y: f64 },
+    #[error(
+        "only {distinct} distinct vertices remain after merging repeated consecutive vertices; \
+         a polygon needs at least 3"
+    )]
+    TooFewDistinctVertices { distinct: usize },
+    #[error(
+        "the polygon is not simple: edge {first_edge} (from vertex {first_edge}) and edge \
+         {second_edge} (from vertex {second_edge}) touch or cross"
+    )]
+    SelfIntersection {
+        first_edge: usize,
+        second_edge: usize,
+    },
+    #[error("the polygon has zero area (|area| = {area:e}); its vertices are collinear")]
+    ZeroArea { area: f64 },
+}
+
+/// What validation changed in the caller's input (reported, never silent).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct InputReport {
+    /// Number of repeated consecutive vertices that were merged.
+    pub merged_duplicates: usize,
+    /// Whether the input was clockwise and was reversed to counter-clockwise.
+    pub reversed: bool,
+}
+
+/// A simple polygon with counter-clockwise vertices and non-zero area.
+///
+/// Construction validates the outline; everything derived from it (area,
+/// centroid, radius, diameter) is computed once.
+///
+/// ```
+/// use pushgrasp_core::{Point, Polygon};
+/// let square = Polygon::new(&[
+///     Point::new(0.0, 0.0), Point::new(0.0, 2.0), Point::new(2.0, 2.0), Point::new(2.0, 0.0),
+/// ]).unwrap();
+/// assert_eq!(square.area(), 4.0);          // the clockwise input was reversed
+/// assert_eq!(square.centroid(), Point::new(1.0, 1.0));
+/// assert!((square.max_radius() - 2f64.sqrt()).abs() < 1e-12);
+/// ```
+#[derive(Debug, Clone, PartialEq)]
+pub struct Polygon {
+    vertices: Vec<Point>,
+    area: f64,
+    centroid: Point,
+    max_radius: f64,
+    max_diameter: f64,
+}
+
+impl Polygon {
+    /// Validates `input` (any orientation) into a counter-clockwise polygon.
+    pub fn new(input: &[Point]) -> Result<Polygon, PolygonError> {
+        Self::validate(input).map(|(polygon, _)| polygon)
+    }
+
+    /// Like [`Polygon::new`], also telling what was merged or reversed.
+    pub fn validate(input: &[Point]) -> Result<(Polygon, InputReport), PolygonError> {
+        if input.len() < 3 {
+            return Err(PolygonError::TooFewVertices { count: input.len() });
+        }
+        if let Some((i, v)) = input
+            .iter()
+            .enumerate()
+            .find(|(_, v)| !(v.x.is_finite() && v.y.is_finite()))
+        {
+            return Err(PolygonError::NonFinite {
+                vertex: i,
+                x: v.x,
+                y: v.y,
+            });
+        }
+        // Merge repeated consecutive vertices (including a closing repeat of the first).
+        let mut kept: Vec<(usize, Point)> = Vec::with_capacity(input.len());
+        for (i, &v) in input.iter().enumerate() {
+            if kept.last().is_none_or(|&(_, last)| last != v) {
+                kept.push((i, v));
+            }
+        }
+        while kept.len() > 1 && kept[0].1 == kept[kept.len() - 1].1 {
+            kept.pop();
+        }
+        let merged_duplicates = input.len() - kept.len();
+        if kept.len() < 3 {
+            return Err(PolygonError::TooFewDistinctVertices {
+                distinct: kept.len(),
+            });
+        }
+        let mut vertices: Vec<Point> = kept.iter().map(|&(_, v)| v).collect();
+        let scale = bounding_extent(&vertices);
+        if all_collinear(&vertices, scale) {
+            return Err(PolygonError::ZeroArea {
+                area: geometry::signed_area(&vertices),
+            });
+        }
+        if let Some((a, b)) = geometry::first_self_intersection(&vertices) {
+            return Err(PolygonError::SelfIntersection {
+                first_edge: kept[a].0,
+                second_edge: kept[b].0,
+            });
+        }
+        let mut area = geometry::signed_area(&vertices);
+        if !(area.abs() > 1e-12 * scale * scale) {
+            return Err(PolygonError::ZeroArea { area });
+        }
+        let reversed = area < 0.0;
+        if reversed {
+            vertices.reverse();
+            area = -area;
+        }
+        Ok((
+            Self::from_ccw_parts(vertices, area),
+            InputReport {
+                merged_duplicates,
+                reversed,
+            },
+        ))
+    }
+
+    /// Builds from vertices already known to be simple and counter-clockwise.
+    pub(crate) fn from_ccw_parts(vertices: Vec<Point>, area: f64) -> Polygon {
+        let centroid = geometry::area_centroid(&vertices);
+        let max_radius = vertices
+            .iter()
+            .map(|v| (v - centroid).norm())
+            .fold(0.0, f64::max);
+        let mut max_diameter: f64 = 0.0;
+        for (i, a) in vertices.iter().enumerate() {
+            for b in &vertices[i + 1..] {
+                max_diameter = max_diameter.max((a - b).norm());
+            }
+        }
+        Polygon {
+            vertices,
+            area,
+            centroid,
+            max_radius,
+            max_diameter,
+        }
+    }
+
+    /// The vertices, counter-clockwise, without a closing repeat.
+    pub fn vertices(&self) -> &[Point] {
+        &self.vertices
+    }
+
+    /// Number of vertices (and of edges).
+    pub fn len(&self) -> usize {
+        self.vertices.len()
+    }
+
+    /// Always false: a valid polygon has at least three vertices.
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// Vertex `i`, with the index taken modulo the vertex count.
+    pub fn vertex(&self, i: usize) -> Point {
+        self.vertices[i % self.vertices.len()]
+    }
+
+    /// Edge `i` as `(start, end)`: from vertex `i` to vertex `i + 1`.
+    pub fn edge(&self, i: usize) -> (Point, Point) {
+        (self.vertex(i), self.vertex(i + 1))
+    }
+
+    /// Iterator over the edges `(start, end)`, edge 0 first.
+    pub fn edges(&self) -> impl Iterator<Item = (Point, Point)> + '_ {
+        (0..self.len()).map(|i| self.edge(i))
+    }
+
+    /// Enclosed area (positive).
+    pub fn area(&self) -> f64 {
+        self.area
+    }
+
+    /// Area centroid: the default nominal centre of mass.
+    pub fn centroid(&self) -> Point {
+        self.centroid
+    }
+
+    /// R_max: largest distance from the area centroid to a vertex.
+    pub fn max_radius(&self) -> f64 {
+        self.max_radius
+    }
+
+    /// D_max: largest distance between two vertices.
+    pub fn max_diameter(&self) -> f64 {
+        self.max_diameter
+    }
+
+    /// Perimeter length.
+    pub fn perimeter(&self) -> f64 {
+        self.edges().map(|(a, b)| (b - a).norm()).sum()
+    }
+
+    /// Whether `p` lies strictly inside.
+    pub fn contains(&self, p: Point) -> bool {
+        geometry::point_in_polygon(p, &self.vertices)
+    }
+}
+
+/// Whether every vertex lies within a relative 1e-12 of one line.
+fn all_collinear(vertices: &[Point], scale: f64) -> bool {
+    let o = vertices[0];
+    let far = vertices
+        .iter()
+        .copied()
+        .max_by(|a, b| (a - o).norm_squared().total_cmp(&(b - o).norm_squared()))
+        .unwrap_or(o);
+    let len = (far - o).norm();
+    len == 0.0
+        || vertices
+            .iter()
+            .all(|&v| (geometry::orient(o, far, v) / len).abs() <= 1e-12 * scale)
+}
+
+fn bounding_extent(vertices: &[Point]) -> f64 {
+    let (mut lo, mut hi) = (vertices[0], vertices[0]);
+    for v in vertices {
+        lo = Point::new(lo.x.min(v.x), lo.y.min(v.y));
+        hi = Point::new(hi.x.max(v.x), hi.y.max(v.y));
+    }
+    (hi - lo).norm().max(f64::MIN_POSITIVE)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pts(c: &[(f64, f64)]) -> Vec<Point> {
+        c.iter().map(|&(x, y)| Point::new(x, y)).collect()
+    }
+
+    #[test]
+    fn clockwise_input_is_reversed_and_reported() {
+        let (poly, report) =
+            Polygon::validate(&pts(&[(0.0, 0.0), (0.0, 1.0), (1.0, 1.0), (1.0, 0.0)])).unwrap();
+        assert!(report.reversed);
+        assert!(geometry::signed_area(poly.vertices()) > 0.0);
+    }
+
+    #[test]
+    fn repeated_and_closing_vertices_are_merged() {
+        let input = pts(&[(0.0, 0.0), (1.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 0.0)]);
+        let (poly, report) = Polygon::validate(&input).unwrap();
+        assert_eq!(poly.len(), 3);
+        assert_eq!(report.merged_duplicates, 2);
+    }
+
+    #[test]
+    fn too_few_vertices_is_an_error() {
+        assert_eq!(
+            Polygon::new(&pts(&[(0.0, 0.0), (1.0, 0.0)])),
+            Err(PolygonError::TooFewVertices { count: 2 })
+        );
+    }
+
+    #[test]
+    fn nan_vertex_is_named() {
+        let err = Polygon::new(&pts(&[(0.0, 0.0), (f64::NAN, 0.0), (1.0, 1.0)])).unwrap_err();
+        assert!(matches!(err, PolygonError::NonFinite { vertex: 1, .. }));
+    }
+
+    #[test]
+    fn bow_tie_names_the_crossing_edges_in_input_order() {
+        let err = Polygon::new(&pts(&[(0.0, 0.0), (0.0, 0.0), (1.0, 1.0), (1.0, 0.0), (0.0, 1.0)]))
+            .unwrap_err();
+        assert_eq!(
+            err,
+            PolygonError::SelfIntersection {
+                first_edge: 0,
+                second_edge: 3
+            }
+        );
+    }
+
+    #[test]
+    fn collinear_points_have_zero_area() {
+        let err = Polygon::new(&pts(&[(0.0, 0.0), (1.0, 1.0), (3.0, 3.0)])).unwrap_err();
+        assert!(matches!(err, PolygonError::ZeroArea { .. }), "{err}");
+    }
+
+    #[test]
+    fn diameter_and_radius_of_a_rectangle() {
+        let poly = Polygon::new(&pts(&[(0.0, 0.0), (4.0, 0.0), (4.0, 3.0), (0.0, 3.0)])).unwrap();
+        assert_eq!(poly.max_diameter(), 5.0);
+        assert_eq!(poly.max_radius(), 2.5);
+        assert_eq!(poly.perimeter(), 14.0);
+    }
+}

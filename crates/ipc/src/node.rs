@@ -1,0 +1,404 @@
+//! One iceoryx2 node per process, named after the process's role; peers and liveness.
+
+use std::fmt;
+use std::str::FromStr;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use iceoryx2::config::Config;
+use iceoryx2::node::NodeView;
+use iceoryx2::prelude::{CallbackProgression, Node, NodeBuilder, NodeName, NodeState, ipc};
+use iceoryx2_bb_posix::signal::SignalHandler;
+
+use crate::config::IpcConfig;
+use crate::error::{IpcError, Result};
+
+/// Longest custom role name.
+pub const MAX_ROLE_LEN: usize = 64;
+
+/// The role of a process; its node is named after it (`contour`, `perturb`, `worker-3`,
+/// `aggregate`, `plan`). Several nodes may carry the same name (a restarted worker next to the
+/// not yet cleaned-up node of its crashed predecessor).
+#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[non_exhaustive]
+pub enum Role {
+    /// The contour stage (publishes the object model).
+    Contour,
+    /// The perturbation stage (the only work server).
+    Perturb,
+    /// Evaluation worker number `n`.
+    Worker(u32),
+    /// The aggregation stage (the results subscriber).
+    Aggregate,
+    /// The planning front end that starts the stages of a run.
+    Plan,
+    /// Any other name made of `[a-z0-9-]` (tools, tests).
+    Custom(String),
+}
+
+impl Role {
+    /// A custom role; the name must be `[a-z0-9-]`, 1 to [`MAX_ROLE_LEN`] characters.
+    ///
+    /// # Errors
+    /// [`IpcError::InvalidName`] for other names.
+    pub fn custom(name: &str) -> Result<Self> {
+        match name.parse::<Role>()? {
+            Role::Custom(n) => Ok(Role::Custom(n)),
+            _ => Err(IpcError::InvalidName {
+                what: "role",
+                value: name.to_owned(),
+                reason: "is the name of a built-in role",
+            }),
+        }
+    }
+
+    /// The node name.
+    pub fn node_name(&self) -> String {
+        self.to_string()
+    }
+}
+
+impl fmt::Display for Role {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Role::Contour => f.write_str("contour"),
+            Role::Perturb => f.write_str("perturb"),
+            Role::Worker(n) => write!(f, "worker-{n}"),
+            Role::Aggregate => f.write_str("aggregate"),
+            Role::Plan => f.write_str("plan"),
+            Role::Custom(s) => f.write_str(s),
+        }
+    }
+}
+
+impl FromStr for Role {
+    type Err = IpcError;
+
+    fn from_str(s: &str) -> Result<Self> {
+        let invalid = |reason| IpcError::InvalidName {
+            what: "role",
+            value: s.to_owned(),
+            reason,
+        };
+        if s.is_empty() || s.len() > MAX_ROLE_LEN {
+            return Err(invalid("must have 1 to 64 characters"));
+        }
+        if !s
+            .bytes()
+            .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-')
+        {
+            return Err(invalid("may only contain [a-z0-9-]"));
+        }
+        Ok(match s {
+            "contour" => Role::Contour,
+            "perturb" => Role::Perturb,
+            "aggregate" => Role::Aggregate,
+            "plan" => Role::Plan,
+            _ => match s.strip_prefix("worker-").map(str::parse::<u32>) {
+                Some(Ok(n)) if n.to_string() == s["worker-".len()..] => Role::Worker(n),
+                _ => Role::Custom(s.to_owned()),
+            },
+        })
+    }
+}
+
+/// Liveness of one node as iceoryx2 sees it (a file lock held by the owning process).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Liveness {
+    /// The owning process holds the lock.
+    Alive,
+    /// The owning process died; its resources wait for a dead-node cleanup.
+    Dead,
+    /// Not readable (permissions) or inconsistent.
+    Unknown,
+}
+
+/// One node of the prefix.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Peer {
+    /// Node name (a [`Role`] for pipeline processes). Empty if the details are unreadable.
+    pub name: String,
+    /// iceoryx2's unique node id.
+    pub node_id: u128,
+    /// Process id of the owner, if readable.
+    pub pid: Option<i32>,
+    /// Alive or dead.
+    pub liveness: Liveness,
+}
+
+/// Whether a role is present, taking all nodes of that name together.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PeerState {
+    /// At least one node of that name is alive.
+    Alive,
+    /// Only dead nodes of that name exist (not yet cleaned up).
+    Dead,
+    /// No node of that name exists (never started, exited cleanly, or cleaned up after death).
+    Absent,
+}
+
+/// Counts returned by [`IpcNode::cleanup_dead_nodes`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct CleanupStats {
+    /// Dead nodes whose resources were removed by this call.
+    pub cleaned: u64,
+    /// Dead nodes that could not be cleaned up now (e.g. another process is cleaning them).
+    pub failed: u64,
+}
+
+/// Lists every node of the configuration's prefix.
+///
+/// # Errors
+/// [`IpcError::Iceoryx`] if the node directory cannot be read.
+pub fn list_peers(cfg: &IpcConfig) -> Result<Vec<Peer>> {
+    let iox = cfg.iceoryx_config()?;
+    list_peers_iox(&iox, cfg.prefix().as_str())
+}
+
+fn list_peers_iox(iox: &Config, what: &str) -> Result<Vec<Peer>> {
+    let mut out = Vec::new();
+    Node::<ipc::Service>::list(iox, |state| {
+        let (liveness, details, id) = match &state {
+            NodeState::Alive(v) => (Liveness::Alive, v.details().clone(), v.id().value()),
+            NodeState::Dead(v) => (Liveness::Dead, v.details().clone(), v.id().value()),
+            NodeState::Inaccessible(id) | NodeState::Undefined(id) => {
+                (Liveness::Unknown, None, id.value())
+            }
+        };
+        out.push(Peer {
+            name: details
+                .as_ref()
+                .map(|d| d.name().as_str().to_owned())
+                .unwrap_or_default(),
+            node_id: id,
+            pid: details.as_ref().map(|d| d.process_id().value()),
+            liveness,
+        });
+        CallbackProgression::Continue
+    })
+    .map_err(|e| IpcError::iox("list nodes", what, e))?;
+    Ok(out)
+}
+
+fn state_of(peers: &[Peer], name: &str) -> PeerState {
+    let mut state = PeerState::Absent;
+    for p in peers.iter().filter(|p| p.name == name) {
+        match p.liveness {
+            Liveness::Alive => return PeerState::Alive,
+            Liveness::Dead | Liveness::Unknown => state = PeerState::Dead,
+        }
+    }
+    state
+}
+
+/// The iceoryx2 node of this process. Create one per process (or per thread in tests),
+/// named after its [`Role`]; every service handle is built from it.
+///
+/// Creating it installs iceoryx2's SIGINT/SIGTERM handler right away (instead of lazily at
+/// the first wait), so a termination request between start-up and the first wait is not a
+/// dirty exit. From then on those signals no longer kill the process: poll
+/// [`termination_requested`] or use a [`WaitLoop`](crate::WaitLoop).
+#[derive(Debug)]
+pub struct IpcNode {
+    node: Node<ipc::Service>,
+    cfg: IpcConfig,
+    iox: Config,
+    role: Role,
+}
+
+impl IpcNode {
+    /// Creates the node. iceoryx2 cleans up dead nodes of the prefix on creation.
+    ///
+    /// # Errors
+    /// [`IpcError::InvalidConfig`] or [`IpcError::Iceoryx`].
+    pub fn new(cfg: &IpcConfig, role: Role) -> Result<Self> {
+        let iox = cfg.iceoryx_config()?;
+        let name_str = role.node_name();
+        let name = NodeName::new(&name_str).map_err(|_| IpcError::InvalidName {
+            what: "node name",
+            value: name_str.clone(),
+            reason: "rejected by iceoryx2",
+        })?;
+        let node = NodeBuilder::new()
+            .name(&name)
+            .config(&iox)
+            .create::<ipc::Service>()
+            .map_err(|e| IpcError::iox("create node", name_str, e))?;
+        termination_requested();
+        Ok(Self {
+            node,
+            cfg: cfg.clone(),
+            iox,
+            role,
+        })
+    }
+
+    /// The role this node was created for.
+    pub fn role(&self) -> &Role {
+        &self.role
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &IpcConfig {
+        &self.cfg
+    }
+
+    /// iceoryx2's unique id of this node.
+    pub fn node_id(&self) -> u128 {
+        self.node.id().value()
+    }
+
+    /// Removes the resources of dead nodes of the prefix (never blocks). Run it on every tick
+    /// of the main loop: until someone does, a crashed peer's ports stay registered (a server
+    /// still lists the dead client, a client's pending request still looks connected).
+    pub fn cleanup_dead_nodes(&self) -> CleanupStats {
+        let s = self.node.try_cleanup_dead_nodes();
+        CleanupStats {
+            cleaned: s.cleanups,
+            failed: s.failed_cleanups,
+        }
+    }
+
+    /// Like [`IpcNode::cleanup_dead_nodes`] but waits up to `timeout` per dead node that
+    /// another process is cleaning up.
+    pub fn blocking_cleanup_dead_nodes(&self, timeout: Duration) -> CleanupStats {
+        let s = self.node.blocking_cleanup_dead_nodes(timeout);
+        CleanupStats {
+            cleaned: s.cleanups,
+            failed: s.failed_cleanups,
+        }
+    }
+
+    /// Every node of the prefix, this one included.
+    ///
+    /// # Errors
+    /// [`IpcError::Iceoryx`] if the node directory cannot be read.
+    pub fn peers(&self) -> Result<Vec<Peer>> {
+        list_peers_iox(&self.iox, self.cfg.prefix().as_str())
+    }
+
+    /// Whether a node of that role is alive, only dead, or absent. A node is reported `Dead`
+    /// as soon as its process is gone (even by SIGKILL); it becomes `Absent` once a dead-node
+    /// cleanup ran. Use [`PeerWatch`] to turn this into "has died" transitions.
+    ///
+    /// # Errors
+    /// [`IpcError::Iceoryx`] if the node directory cannot be read.
+    pub fn peer_state(&self, role: &Role) -> Result<PeerState> {
+        Ok(state_of(&self.peers()?, &role.node_name()))
+    }
+
+    pub(crate) fn iox(&self) -> &Node<ipc::Service> {
+        &self.node
+    }
+}
+
+/// A change reported by [`PeerWatch::poll`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum PeerChange {
+    /// The role was not alive at the previous poll and is alive now (started or restarted).
+    Up(Role),
+    /// The role was alive at the previous poll and is not any more (died, or exited).
+    Down(Role),
+}
+
+/// Tracks a set of roles across polls and reports when they come up or go down, e.g. a worker
+/// noticing that `perturb` or `aggregate` died. Poll it on the main-loop tick after
+/// [`IpcNode::cleanup_dead_nodes`]; a SIGKILLed peer is reported at the first poll after its
+/// death (its node is `Dead` immediately).
+#[derive(Debug, Clone)]
+pub struct PeerWatch {
+    watched: Vec<(Role, bool)>,
+}
+
+impl PeerWatch {
+    /// Watches the given roles; none counts as alive before the first poll.
+    pub fn new(roles: impl IntoIterator<Item = Role>) -> Self {
+        Self {
+            watched: roles.into_iter().map(|r| (r, false)).collect(),
+        }
+    }
+
+    /// Whether the role was alive at the last poll.
+    pub fn is_alive(&self, role: &Role) -> bool {
+        self.watched.iter().any(|(r, a)| r == role && *a)
+    }
+
+    /// Reads the node list once and reports transitions since the previous poll.
+    ///
+    /// # Errors
+    /// [`IpcError::Iceoryx`] if the node directory cannot be read.
+    pub fn poll(&mut self, node: &IpcNode) -> Result<Vec<PeerChange>> {
+        let peers = node.peers()?;
+        let mut changes = Vec::new();
+        for (role, was_alive) in &mut self.watched {
+            let alive = state_of(&peers, &role.node_name()) == PeerState::Alive;
+            match (*was_alive, alive) {
+                (false, true) => changes.push(PeerChange::Up(role.clone())),
+                (true, false) => changes.push(PeerChange::Down(role.clone())),
+                _ => {}
+            }
+            *was_alive = alive;
+        }
+        Ok(changes)
+    }
+}
+
+static TERMINATION: AtomicBool = AtomicBool::new(false);
+
+/// Whether SIGINT or SIGTERM was received. Latched: once true it stays true for the rest of
+/// the process, whoever consumed the signal first (iceoryx2 resets its own flag when read).
+///
+/// The first call installs iceoryx2's signal handler, after which SIGINT/SIGTERM no longer
+/// terminate the process by themselves.
+pub fn termination_requested() -> bool {
+    if TERMINATION.load(Ordering::Relaxed) {
+        return true;
+    }
+    if SignalHandler::termination_requested() {
+        TERMINATION.store(true, Ordering::Relaxed);
+        return true;
+    }
+    false
+}
+
+pub(crate) fn latch_termination() {
+    TERMINATION.store(true, Ordering::Relaxed);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn role_names_roundtrip() {
+        for r in [
+            Role::Contour,
+            Role::Perturb,
+            Role::Worker(0),
+            Role::Worker(17),
+            Role::Aggregate,
+            Role::Plan,
+            Role::Custom("probe-1".into()),
+        ] {
+            assert_eq!(r.node_name().parse::<Role>().unwrap(), r);
+        }
+        assert_eq!("worker-07".parse::<Role>().unwrap(), Role::Custom("worker-07".into()));
+        assert!("Worker".parse::<Role>().is_err());
+        assert!(Role::custom("perturb").is_err());
+        assert!(Role::custom("").is_err());
+    }
+
+    #[test]
+    fn state_of_prefers_alive() {
+        let p = |name: &str, liveness| Peer {
+            name: name.into(),
+            node_id: 1,
+            pid: None,
+            liveness,
+        };
+        let peers = vec![p("worker-1", Liveness::Dead), p("worker-1", Liveness::Alive)];
+        assert_eq!(state_of(&peers, "worker-1"), PeerState::Alive);
+        assert_eq!(state_of(&peers[..1], "worker-1"), PeerState::Dead);
+        assert_eq!(state_of(&peers, "perturb"), PeerState::Absent);
+    }
+}

@@ -1,0 +1,1029 @@
+//! Reading a whole MCAP file into memory, tolerating truncation and corruption.
+//!
+//! The reader walks the file's top-level records itself (opcode, length, body; every length is
+//! checked against the bytes that are really there) and hands each record body to
+//! [`mcap::parse_record`] and each chunk to a fresh [`mcap::sans_io::LinearReader`] that
+//! decompresses it whole and checks its CRC *before* any of its records is used. So:
+//!
+//! * a truncated or unfinished file keeps every record before the first incomplete one;
+//! * a damaged chunk (CRC mismatch, bad compressed data) is skipped and reading goes on with
+//!   the next record, with channels and schemas taken from the summary when there is one;
+//! * a complete file is verified end to end: data-section CRC, summary CRC, footer, end magic,
+//!   and the summary's message and chunk counts against what was read.
+//!
+//! Anything short of that is [`ReadStatus::Recovered`], with a list of [`Problem`]s.
+
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::fmt;
+use std::path::Path;
+use std::sync::Arc;
+
+use mcap::records::{self, Record, op};
+use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+
+use crate::error::{Error, Result, io_err};
+
+const MAGIC: &[u8] = mcap::MAGIC;
+/// Opcode (1) + record length (8).
+const RECORD_PREFIX: usize = 9;
+/// Footer record: prefix + summary_start (8) + summary_offset_start (8) + summary_crc (4).
+const FOOTER_RECORD: usize = RECORD_PREFIX + 20;
+
+/// Options of [`read_bytes_with`].
+#[derive(Debug, Clone)]
+#[non_exhaustive]
+pub struct ReadOptions {
+    /// Largest record or uncompressed chunk accepted, in bytes (default 256 MiB). Bounds the
+    /// memory a corrupted length field can make the reader allocate.
+    pub max_record_bytes: usize,
+}
+
+impl Default for ReadOptions {
+    fn default() -> Self {
+        Self {
+            max_record_bytes: 256 * 1024 * 1024,
+        }
+    }
+}
+
+/// The MCAP header record.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Header {
+    /// The writing library, e.g. `pushgrasp-log/0.1.0 mcap-rust/0.26.0`.
+    pub library: String,
+    /// The profile (empty for our files).
+    pub profile: String,
+}
+
+/// A metadata record: a name and a string map.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct MetadataRecord {
+    /// Record name, e.g. `run_info`.
+    pub name: String,
+    /// The map.
+    pub entries: BTreeMap<String, String>,
+}
+
+/// A schema record.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SchemaRecord {
+    /// MCAP schema id (never 0).
+    pub id: u16,
+    /// Name, e.g. `pushgrasp.EvalResult`.
+    pub name: String,
+    /// Schema encoding, e.g. `jsonschema`.
+    pub encoding: String,
+    /// The schema bytes, exactly as written.
+    pub data: Vec<u8>,
+}
+
+/// A channel record.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ChannelRecord {
+    /// MCAP channel id.
+    pub id: u16,
+    /// Topic, e.g. `/worker/results`.
+    pub topic: String,
+    /// Schema id, 0 for none.
+    pub schema_id: u16,
+    /// Message encoding, e.g. `cbor`.
+    pub message_encoding: String,
+    /// Channel metadata.
+    pub metadata: BTreeMap<String, String>,
+}
+
+/// One message, in file order.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct LogMessage {
+    /// MCAP channel id.
+    pub channel_id: u16,
+    /// The channel's topic.
+    pub topic: Arc<str>,
+    /// The channel's schema name, if it has a schema.
+    pub schema_name: Option<Arc<str>>,
+    /// The channel's message encoding.
+    pub message_encoding: Arc<str>,
+    /// Sequence number as written.
+    pub sequence: u32,
+    /// Log time, ns.
+    pub log_time: u64,
+    /// Publish time, ns.
+    pub publish_time: u64,
+    /// The payload bytes.
+    pub data: Vec<u8>,
+}
+
+/// What kind of damage a [`Problem`] is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum ProblemKind {
+    /// The file ends inside a record (truncated file).
+    Truncated,
+    /// A chunk that was still open when the writer stopped (its length is the writer's
+    /// placeholder); everything from it on is lost.
+    OpenChunk,
+    /// A record length runs past the end of the file or over the size limit: garbage.
+    BadLength,
+    /// A chunk failed to decompress, failed its CRC or held malformed records; skipped.
+    BadChunk,
+    /// A record outside chunks failed to parse; skipped.
+    BadRecord,
+    /// A record with a reserved opcode this reader does not know; skipped.
+    UnknownRecord,
+    /// A schema or channel record conflicts with an earlier one of the same id; ignored.
+    Conflict,
+    /// Messages referenced a channel that was never defined (lost in damage); dropped.
+    UnknownChannel,
+    /// The data section ended without a data-end record.
+    MissingDataEnd,
+    /// The data-section CRC in the data-end record does not match.
+    DataCrc,
+    /// The file has no footer and end magic (never finished, or truncated at the end).
+    Unfinished,
+    /// The summary section, footer or summary CRC is damaged.
+    BadSummary,
+    /// The summary's statistics disagree with what was read.
+    CountMismatch,
+}
+
+impl fmt::Display for ProblemKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let s = match self {
+            ProblemKind::Truncated => "truncated",
+            ProblemKind::OpenChunk => "open chunk",
+            ProblemKind::BadLength => "bad record length",
+            ProblemKind::BadChunk => "bad chunk",
+            ProblemKind::BadRecord => "bad record",
+            ProblemKind::UnknownRecord => "unknown record",
+            ProblemKind::Conflict => "conflicting definition",
+            ProblemKind::UnknownChannel => "unknown channel",
+            ProblemKind::MissingDataEnd => "missing data end",
+            ProblemKind::DataCrc => "data section CRC mismatch",
+            ProblemKind::Unfinished => "unfinished file",
+            ProblemKind::BadSummary => "bad summary",
+            ProblemKind::CountMismatch => "count mismatch",
+        };
+        f.write_str(s)
+    }
+}
+
+/// One piece of damage found while reading.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Problem {
+    /// Byte offset in the file where it was found.
+    pub offset: u64,
+    /// What it is.
+    pub kind: ProblemKind,
+    /// Details, e.g. the `mcap` crate's error message.
+    pub detail: String,
+}
+
+impl fmt::Display for Problem {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "at byte {}: {}: {}", self.offset, self.kind, self.detail)
+    }
+}
+
+/// How a damaged or unfinished file was read.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Recovery {
+    /// Messages recovered.
+    pub messages: usize,
+    /// Bytes that could not be used (skipped chunks and records, the unreadable tail).
+    pub unreadable_bytes: u64,
+    /// The problem that ended reading of the data section early, if one did (truncation,
+    /// garbage length, open chunk). `None` when the data section was read to its end.
+    pub stopped_by: Option<Problem>,
+    /// Every problem, in the order found (includes `stopped_by`).
+    pub problems: Vec<Problem>,
+}
+
+impl fmt::Display for Recovery {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "recovered {} messages, {} bytes unreadable",
+            self.messages, self.unreadable_bytes
+        )?;
+        match (&self.stopped_by, self.problems.first()) {
+            (Some(p), _) => write!(f, "; reading stopped {p}"),
+            (None, Some(p)) => write!(f, "; first problem {p}"),
+            (None, None) => Ok(()),
+        }
+    }
+}
+
+/// Whether a file was complete or had to be recovered.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ReadStatus {
+    /// Finished and intact: every CRC and count checked out.
+    Complete,
+    /// Truncated, unfinished or damaged; what could be read was kept.
+    Recovered(Recovery),
+}
+
+impl ReadStatus {
+    /// `true` for [`ReadStatus::Complete`].
+    pub fn is_complete(&self) -> bool {
+        matches!(self, ReadStatus::Complete)
+    }
+
+    /// The recovery report, for [`ReadStatus::Recovered`].
+    pub fn recovery(&self) -> Option<&Recovery> {
+        match self {
+            ReadStatus::Complete => None,
+            ReadStatus::Recovered(r) => Some(r),
+        }
+    }
+}
+
+/// Structure of the file, as read.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct FileStats {
+    /// File size in bytes.
+    pub bytes: u64,
+    /// Chunks decoded successfully.
+    pub chunks: u32,
+    /// Chunks skipped as damaged.
+    pub bad_chunks: u32,
+    /// Compression strings of the chunks (`""` for uncompressed chunks).
+    pub compressions: BTreeSet<String>,
+    /// Whether a summary section was present and valid.
+    pub has_summary: bool,
+}
+
+/// A whole MCAP file read into memory. See [`read`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct LogFile {
+    /// The header record (`None` if it was damaged).
+    pub header: Option<Header>,
+    /// Metadata records in file order (ours: `run_info` first).
+    pub metadata: Vec<MetadataRecord>,
+    /// Schemas in order of first appearance.
+    pub schemas: Vec<SchemaRecord>,
+    /// Channels in order of first appearance.
+    pub channels: Vec<ChannelRecord>,
+    /// Messages in file order.
+    pub messages: Vec<LogMessage>,
+    /// Complete or recovered.
+    pub status: ReadStatus,
+    /// Structure of the file.
+    pub stats: FileStats,
+}
+
+impl LogFile {
+    /// `true` if the file was complete and intact.
+    pub fn is_complete(&self) -> bool {
+        self.status.is_complete()
+    }
+
+    /// The first metadata record named `name`.
+    pub fn metadata(&self, name: &str) -> Option<&BTreeMap<String, String>> {
+        self.metadata
+            .iter()
+            .find(|m| m.name == name)
+            .map(|m| &m.entries)
+    }
+
+    /// The [`run_info`](crate::RUN_INFO) map.
+    pub fn run_info(&self) -> Option<&BTreeMap<String, String>> {
+        self.metadata(crate::RUN_INFO)
+    }
+
+    /// The schema with MCAP id `id`.
+    pub fn schema(&self, id: u16) -> Option<&SchemaRecord> {
+        self.schemas.iter().find(|s| s.id == id)
+    }
+
+    /// The channel with MCAP id `id`.
+    pub fn channel(&self, id: u16) -> Option<&ChannelRecord> {
+        self.channels.iter().find(|c| c.id == id)
+    }
+
+    /// The channel with topic `topic`.
+    pub fn channel_by_topic(&self, topic: &str) -> Option<&ChannelRecord> {
+        self.channels.iter().find(|c| c.topic == topic)
+    }
+}
+
+/// Reads a whole MCAP file into memory; see [`read_bytes_with`].
+///
+/// ```
+/// use std::collections::BTreeMap;
+/// use pushgrasp_log::{read, LogWriter, MessageEncoding, WriterOptions};
+///
+/// let dir = tempfile::tempdir()?;
+/// let path = dir.path().join("contour.mcap");
+/// let mut w = LogWriter::create_at(&path, "contour", &BTreeMap::new(), WriterOptions::default())?;
+/// let s = w.add_schema("pushgrasp.ObjectModel", b"{}")?;
+/// let c = w.add_channel("model", s, MessageEncoding::Cbor, &BTreeMap::new())?;
+/// w.write(c, &[0xf6])?;
+/// w.finish()?;
+///
+/// let log = read(&path)?;
+/// assert!(log.is_complete());
+/// assert_eq!(&*log.messages[0].topic, "/contour/model");
+/// assert_eq!(log.run_info(), Some(&BTreeMap::new()));
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+pub fn read(path: impl AsRef<Path>) -> Result<LogFile> {
+    read_with(path, &ReadOptions::default())
+}
+
+/// [`read`] with options.
+pub fn read_with(path: impl AsRef<Path>, options: &ReadOptions) -> Result<LogFile> {
+    let path = path.as_ref();
+    let bytes = std::fs::read(path).map_err(io_err(path))?;
+    read_bytes_with(&bytes, options)
+}
+
+/// Reads an MCAP file held in memory with default options; see [`read_bytes_with`].
+pub fn read_bytes(bytes: &[u8]) -> Result<LogFile> {
+    read_bytes_with(bytes, &ReadOptions::default())
+}
+
+/// Reads an MCAP file held in memory.
+///
+/// * Errors only for input that is not an MCAP file at all: [`Error::Empty`] for zero bytes,
+///   [`Error::NotMcap`] when the magic bytes are wrong.
+/// * Everything else gives a [`LogFile`]: [`ReadStatus::Complete`] when the file is finished
+///   and intact, [`ReadStatus::Recovered`] otherwise, with every complete record before the
+///   damage (and after it, when the damage is a skippable chunk or record).
+/// * Never panics (a panic inside the `mcap` crate is caught and reported as a bad record).
+///
+/// ```
+/// use pushgrasp_log::{read_bytes, Error};
+///
+/// assert!(matches!(read_bytes(b""), Err(Error::Empty)));
+/// assert!(matches!(read_bytes(b"hello, world"), Err(Error::NotMcap)));
+/// // A writer killed after 5 bytes of magic: an MCAP start, nothing recoverable.
+/// let log = read_bytes(&mcap::MAGIC[..5])?;
+/// assert!(!log.is_complete());
+/// assert!(log.messages.is_empty());
+/// # Ok::<(), Error>(())
+/// ```
+pub fn read_bytes_with(bytes: &[u8], options: &ReadOptions) -> Result<LogFile> {
+    if bytes.is_empty() {
+        return Err(Error::Empty);
+    }
+    if !bytes.starts_with(MAGIC) {
+        if MAGIC.starts_with(bytes) {
+            let mut state = State::new(bytes, options);
+            state.stop(
+                0,
+                ProblemKind::Truncated,
+                "the file ends inside the start magic".to_owned(),
+            );
+            return Ok(state.into_log_file());
+        }
+        return Err(Error::NotMcap);
+    }
+    let mut state = State::new(bytes, options);
+    let summary = parse_summary(bytes, options);
+    if let SummaryOutcome::Present(summary) = &summary {
+        state.seed_from_summary(summary);
+    }
+    let data_end = state.read_data_section();
+    state.check_end(data_end, summary);
+    Ok(state.into_log_file())
+}
+
+/// Runs `f`, turning a panic into an error message. The `mcap` crate is not meant to panic
+/// on bad input, but this reader promises never to, whatever the bytes.
+fn guarded<T>(f: impl FnOnce() -> T) -> std::result::Result<T, String> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).map_err(|payload| {
+        let msg = payload
+            .downcast_ref::<&str>()
+            .map(|s| (*s).to_owned())
+            .or_else(|| payload.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "unknown panic".to_owned());
+        format!("mcap crate panicked: {msg}")
+    })
+}
+
+/// Record opcodes whose bodies are handed to `mcap::parse_record`. Attachments are not parsed
+/// (this crate writes none, and their parser can be made to panic by a short body).
+fn parseable(opcode: u8) -> bool {
+    matches!(
+        opcode,
+        op::HEADER
+            | op::FOOTER
+            | op::SCHEMA
+            | op::CHANNEL
+            | op::MESSAGE
+            | op::CHUNK
+            | op::CHUNK_INDEX
+            | op::STATISTICS
+            | op::METADATA
+            | op::METADATA_INDEX
+            | op::DATA_END
+    )
+}
+
+fn parse(opcode: u8, body: &[u8]) -> std::result::Result<Record<'_>, String> {
+    guarded(|| mcap::parse_record(opcode, body))?.map_err(|e| e.to_string())
+}
+
+/// One top-level record located in the file.
+struct Framed<'a> {
+    opcode: u8,
+    body: &'a [u8],
+    /// Offset of the opcode byte.
+    start: usize,
+    /// Offset just past the body.
+    end: usize,
+}
+
+enum FrameError {
+    /// Fewer than 9 bytes left, or the body runs past the end.
+    Truncated { declared: u64 },
+    /// Declared length exceeds the limit.
+    TooLong { declared: u64 },
+}
+
+fn frame(bytes: &[u8], pos: usize, limit: usize) -> std::result::Result<Framed<'_>, FrameError> {
+    let rest = bytes.get(pos..).unwrap_or_default();
+    let Some((prefix, after)) = rest.split_first_chunk::<RECORD_PREFIX>() else {
+        return Err(FrameError::Truncated { declared: 0 });
+    };
+    let opcode = prefix[0];
+    let mut len_bytes = [0u8; 8];
+    len_bytes.copy_from_slice(&prefix[1..]);
+    let declared = u64::from_le_bytes(len_bytes);
+    let len = usize::try_from(declared).unwrap_or(usize::MAX);
+    if len > after.len() {
+        return Err(FrameError::Truncated { declared });
+    }
+    if len > limit {
+        return Err(FrameError::TooLong { declared });
+    }
+    let body = &after[..len];
+    let start = pos;
+    let end = pos + RECORD_PREFIX + len;
+    Ok(Framed {
+        opcode,
+        body,
+        start,
+        end,
+    })
+}
+
+/// Decompresses and CRC-checks one chunk record (prefix included) and returns its records.
+fn decode_chunk(
+    record: &[u8],
+    limit: usize,
+) -> std::result::Result<Vec<Record<'static>>, String> {
+    guarded(|| decode_chunk_inner(record, limit))?.map_err(|e| e.to_string())
+}
+
+fn decode_chunk_inner(record: &[u8], limit: usize) -> mcap::McapResult<Vec<Record<'static>>> {
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_skip_start_magic(true)
+            .with_skip_end_magic(true)
+            .with_prevalidate_chunk_crcs(true)
+            .with_record_length_limit(limit),
+    );
+    let mut remaining = record;
+    let mut out = Vec::new();
+    while let Some(event) = reader.next_event() {
+        match event? {
+            LinearReadEvent::ReadRequest(n) => {
+                let n = n.min(remaining.len());
+                reader.insert(n).copy_from_slice(&remaining[..n]);
+                reader.notify_read(n);
+                remaining = &remaining[n..];
+            }
+            LinearReadEvent::Record { opcode, data } => {
+                if matches!(opcode, op::SCHEMA | op::CHANNEL | op::MESSAGE) {
+                    out.push(mcap::parse_record(opcode, data)?.into_owned());
+                }
+                // Anything else inside a chunk is not allowed by the spec; ignore it.
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// What the summary section looked like.
+enum SummaryOutcome {
+    /// No footer and end magic.
+    Unfinished,
+    /// Footer says there is no summary section.
+    None,
+    /// A valid summary.
+    Present(Box<SummaryInfo>),
+    /// Footer or summary damaged.
+    Damaged(Problem),
+}
+
+#[derive(Default)]
+struct SummaryInfo {
+    start: usize,
+    schemas: Vec<SchemaRecord>,
+    channels: Vec<ChannelRecord>,
+    stats: Option<records::Statistics>,
+}
+
+fn parse_summary(bytes: &[u8], options: &ReadOptions) -> SummaryOutcome {
+    let len = bytes.len();
+    if len < MAGIC.len() + FOOTER_RECORD + MAGIC.len() || !bytes.ends_with(MAGIC) {
+        return SummaryOutcome::Unfinished;
+    }
+    let footer_pos = len - MAGIC.len() - FOOTER_RECORD;
+    let damaged = |offset: usize, detail: String| {
+        SummaryOutcome::Damaged(Problem {
+            offset: offset as u64,
+            kind: ProblemKind::BadSummary,
+            detail,
+        })
+    };
+    let footer = match frame(bytes, footer_pos, FOOTER_RECORD) {
+        Ok(f) if f.opcode == op::FOOTER && f.end == len - MAGIC.len() => {
+            match parse(op::FOOTER, f.body) {
+                Ok(Record::Footer(footer)) => footer,
+                Ok(_) => return damaged(footer_pos, "footer did not parse as a footer".into()),
+                Err(e) => return damaged(footer_pos, format!("footer: {e}")),
+            }
+        }
+        _ => return damaged(footer_pos, "no footer record before the end magic".into()),
+    };
+    if footer.summary_start == 0 {
+        return SummaryOutcome::None;
+    }
+    let start = match usize::try_from(footer.summary_start) {
+        Ok(s) if s >= MAGIC.len() && s <= footer_pos => s,
+        _ => {
+            return damaged(
+                footer_pos,
+                format!("summary start {} is out of range", footer.summary_start),
+            );
+        }
+    };
+    if footer.summary_crc != 0 {
+        // CRC of everything from the summary start through the footer's
+        // summary_offset_start field.
+        let covered = &bytes[start..footer_pos + RECORD_PREFIX + 16];
+        let calculated = crc32fast::hash(covered);
+        if calculated != footer.summary_crc {
+            return damaged(
+                start,
+                format!(
+                    "summary CRC mismatch (saved {:08x}, calculated {calculated:08x})",
+                    footer.summary_crc
+                ),
+            );
+        }
+    }
+    let mut info = SummaryInfo {
+        start,
+        ..SummaryInfo::default()
+    };
+    let mut pos = start;
+    while pos < footer_pos {
+        let f = match frame(&bytes[..footer_pos], pos, options.max_record_bytes) {
+            Ok(f) => f,
+            Err(_) => return damaged(pos, "summary record runs past the footer".into()),
+        };
+        if parseable(f.opcode) {
+            match parse(f.opcode, f.body) {
+                Ok(Record::Schema { header, data }) => info.schemas.push(SchemaRecord {
+                    id: header.id,
+                    name: header.name,
+                    encoding: header.encoding,
+                    data: data.into_owned(),
+                }),
+                Ok(Record::Channel(c)) => info.channels.push(channel_record(c)),
+                Ok(Record::Statistics(s)) => info.stats = Some(s),
+                Ok(_) => {}
+                Err(e) => return damaged(pos, format!("summary record {:#04x}: {e}", f.opcode)),
+            }
+        }
+        pos = f.end;
+    }
+    SummaryOutcome::Present(Box::new(info))
+}
+
+fn channel_record(c: records::Channel) -> ChannelRecord {
+    ChannelRecord {
+        id: c.id,
+        topic: c.topic,
+        schema_id: c.schema_id,
+        message_encoding: c.message_encoding,
+        metadata: c.metadata,
+    }
+}
+
+/// Interned per-channel strings shared by its messages.
+struct ChannelNames {
+    topic: Arc<str>,
+    schema_name: Option<Arc<str>>,
+    message_encoding: Arc<str>,
+}
+
+struct State<'a> {
+    bytes: &'a [u8],
+    limit: usize,
+    header: Option<Header>,
+    metadata: Vec<MetadataRecord>,
+    schemas: Vec<SchemaRecord>,
+    channels: Vec<ChannelRecord>,
+    names: HashMap<u16, ChannelNames>,
+    messages: Vec<LogMessage>,
+    per_channel: BTreeMap<u16, u64>,
+    unknown_channel: BTreeMap<u16, (u64, u64)>,
+    problems: Vec<Problem>,
+    stopped_by: Option<Problem>,
+    unreadable: u64,
+    stats: FileStats,
+}
+
+impl<'a> State<'a> {
+    fn new(bytes: &'a [u8], options: &ReadOptions) -> Self {
+        Self {
+            bytes,
+            limit: options.max_record_bytes,
+            header: None,
+            metadata: Vec::new(),
+            schemas: Vec::new(),
+            channels: Vec::new(),
+            names: HashMap::new(),
+            messages: Vec::new(),
+            per_channel: BTreeMap::new(),
+            unknown_channel: BTreeMap::new(),
+            problems: Vec::new(),
+            stopped_by: None,
+            unreadable: 0,
+            stats: FileStats {
+                bytes: bytes.len() as u64,
+                ..FileStats::default()
+            },
+        }
+    }
+
+    fn problem(&mut self, offset: usize, kind: ProblemKind, detail: String) {
+        self.problems.push(Problem {
+            offset: offset as u64,
+            kind,
+            detail,
+        });
+    }
+
+    /// Records the problem that ends reading; the rest of the file is unreadable.
+    fn stop(&mut self, offset: usize, kind: ProblemKind, detail: String) {
+        let p = Problem {
+            offset: offset as u64,
+            kind,
+            detail,
+        };
+        self.unreadable += self.bytes.len().saturating_sub(offset) as u64;
+        self.problems.push(p.clone());
+        self.stopped_by = Some(p);
+    }
+
+    fn seed_from_summary(&mut self, summary: &SummaryInfo) {
+        for s in &summary.schemas {
+            self.add_schema(0, s.clone());
+        }
+        for c in &summary.channels {
+            self.add_channel(0, c.clone());
+        }
+    }
+
+    fn add_schema(&mut self, offset: usize, schema: SchemaRecord) {
+        if schema.id == 0 {
+            self.problem(offset, ProblemKind::BadRecord, "schema with id 0".into());
+            return;
+        }
+        match self.schemas.iter().find(|s| s.id == schema.id) {
+            Some(existing) if *existing == schema => {}
+            Some(_) => self.problem(
+                offset,
+                ProblemKind::Conflict,
+                format!("schema {} redefined differently", schema.id),
+            ),
+            None => self.schemas.push(schema),
+        }
+    }
+
+    fn add_channel(&mut self, offset: usize, channel: ChannelRecord) {
+        match self.channels.iter().find(|c| c.id == channel.id) {
+            Some(existing) if *existing == channel => return,
+            Some(_) => {
+                self.problem(
+                    offset,
+                    ProblemKind::Conflict,
+                    format!("channel {} redefined differently", channel.id),
+                );
+                return;
+            }
+            None => {}
+        }
+        let schema_name = if channel.schema_id == 0 {
+            None
+        } else {
+            match self.schemas.iter().find(|s| s.id == channel.schema_id) {
+                Some(s) => Some(Arc::from(s.name.as_str())),
+                None => {
+                    self.problem(
+                        offset,
+                        ProblemKind::BadRecord,
+                        format!(
+                            "channel {} ({}) references unknown schema {}",
+                            channel.id, channel.topic, channel.schema_id
+                        ),
+                    );
+                    None
+                }
+            }
+        };
+        self.names.insert(
+            channel.id,
+            ChannelNames {
+                topic: Arc::from(channel.topic.as_str()),
+                schema_name,
+                message_encoding: Arc::from(channel.message_encoding.as_str()),
+            },
+        );
+        self.channels.push(channel);
+    }
+
+    fn add_message(&mut self, offset: usize, header: records::MessageHeader, data: Vec<u8>) {
+        let Some(names) = self.names.get(&header.channel_id) else {
+            let entry = self
+                .unknown_channel
+                .entry(header.channel_id)
+                .or_insert((offset as u64, 0));
+            entry.1 += 1;
+            return;
+        };
+        *self.per_channel.entry(header.channel_id).or_insert(0) += 1;
+        self.messages.push(LogMessage {
+            channel_id: header.channel_id,
+            topic: names.topic.clone(),
+            schema_name: names.schema_name.clone(),
+            message_encoding: names.message_encoding.clone(),
+            sequence: header.sequence,
+            log_time: header.log_time,
+            publish_time: header.publish_time,
+            data,
+        });
+    }
+
+    /// Handles a schema, channel or message record (inside a chunk or not).
+    fn content_record(&mut self, offset: usize, record: Record<'_>) {
+        match record {
+            Record::Schema { header, data } => self.add_schema(
+                offset,
+                SchemaRecord {
+                    id: header.id,
+                    name: header.name,
+                    encoding: header.encoding,
+                    data: data.into_owned(),
+                },
+            ),
+            Record::Channel(c) => self.add_channel(offset, channel_record(c)),
+            Record::Message { header, data } => self.add_message(offset, header, data.into_owned()),
+            _ => {}
+        }
+    }
+
+    /// Walks the data section. Returns `(offset, end, data_section_crc)` of the data-end
+    /// record if it was reached.
+    fn read_data_section(&mut self) -> Option<(usize, usize, u32)> {
+        let bytes = self.bytes;
+        let mut pos = MAGIC.len();
+        let mut first = true;
+        while pos < bytes.len() {
+            let f = match frame(bytes, pos, self.limit) {
+                Ok(f) => f,
+                Err(FrameError::Truncated { declared }) => {
+                    let open_chunk = bytes.get(pos) == Some(&op::CHUNK) && declared == u64::MAX;
+                    if open_chunk {
+                        self.stop(
+                            pos,
+                            ProblemKind::OpenChunk,
+                            "a chunk the writer never closed (no flush before it stopped)"
+                                .into(),
+                        );
+                    } else {
+                        self.stop(
+                            pos,
+                            ProblemKind::Truncated,
+                            format!(
+                                "record needs {} bytes, {} left",
+                                (RECORD_PREFIX as u64).saturating_add(declared),
+                                bytes.len() - pos
+                            ),
+                        );
+                    }
+                    return None;
+                }
+                Err(FrameError::TooLong { declared }) => {
+                    self.stop(
+                        pos,
+                        ProblemKind::BadLength,
+                        format!("record length {declared} exceeds the limit {}", self.limit),
+                    );
+                    return None;
+                }
+            };
+            let was_first = std::mem::replace(&mut first, false);
+            match f.opcode {
+                op::CHUNK => self.chunk(&f),
+                op::DATA_END => {
+                    return match parse(op::DATA_END, f.body) {
+                        Ok(Record::DataEnd(d)) => Some((f.start, f.end, d.data_section_crc)),
+                        Ok(_) | Err(_) => {
+                            self.stop(f.start, ProblemKind::BadRecord, "bad data end".into());
+                            None
+                        }
+                    };
+                }
+                op::FOOTER => {
+                    // A footer without a data end: treat as the end of the data section.
+                    self.problem(f.start, ProblemKind::MissingDataEnd, "footer first".into());
+                    return None;
+                }
+                op::HEADER | op::SCHEMA | op::CHANNEL | op::MESSAGE | op::METADATA => {
+                    match parse(f.opcode, f.body) {
+                        Ok(Record::Header(h)) => {
+                            if was_first {
+                                self.header = Some(Header {
+                                    library: h.library,
+                                    profile: h.profile,
+                                });
+                            } else {
+                                self.problem(f.start, ProblemKind::BadRecord, "second header".into());
+                            }
+                        }
+                        Ok(Record::Metadata(m)) => self.metadata.push(MetadataRecord {
+                            name: m.name,
+                            entries: m.metadata,
+                        }),
+                        Ok(record) => self.content_record(f.start, record),
+                        Err(e) => {
+                            self.unreadable += (f.end - f.start) as u64;
+                            self.problem(
+                                f.start,
+                                ProblemKind::BadRecord,
+                                format!("record {:#04x}: {e}", f.opcode),
+                            );
+                        }
+                    }
+                }
+                op::MESSAGE_INDEX | op::ATTACHMENT => {}
+                opcode if opcode >= 0x80 => {} // private records
+                opcode => {
+                    self.unreadable += (f.end - f.start) as u64;
+                    self.problem(
+                        f.start,
+                        ProblemKind::UnknownRecord,
+                        format!("opcode {opcode:#04x} in the data section"),
+                    );
+                }
+            }
+            if was_first && self.header.is_none() {
+                self.problem(f.start, ProblemKind::BadRecord, "no header record".into());
+            }
+            pos = f.end;
+        }
+        self.problem(
+            pos,
+            ProblemKind::MissingDataEnd,
+            "the file ends at a record boundary without a data end record".into(),
+        );
+        None
+    }
+
+    fn chunk(&mut self, f: &Framed<'_>) {
+        let compression = match parse(op::CHUNK, f.body) {
+            Ok(Record::Chunk { header, .. }) => header.compression,
+            Ok(_) | Err(_) => String::from("?"),
+        };
+        match decode_chunk(&self.bytes[f.start..f.end], self.limit) {
+            Ok(records) => {
+                self.stats.chunks += 1;
+                self.stats.compressions.insert(compression);
+                for record in records {
+                    self.content_record(f.start, record);
+                }
+            }
+            Err(e) => {
+                self.stats.bad_chunks += 1;
+                self.unreadable += (f.end - f.start) as u64;
+                self.problem(f.start, ProblemKind::BadChunk, format!("skipped: {e}"));
+            }
+        }
+    }
+
+    /// Checks the data-end CRC, the summary and the counts.
+    fn check_end(&mut self, data_end: Option<(usize, usize, u32)>, summary: SummaryOutcome) {
+        let data_end_found = data_end.is_some();
+        if let Some((offset, end, crc)) = data_end {
+            if crc != 0 {
+                let calculated = crc32fast::hash(&self.bytes[..offset]);
+                if calculated != crc {
+                    self.problem(
+                        offset,
+                        ProblemKind::DataCrc,
+                        format!("saved {crc:08x}, calculated {calculated:08x}"),
+                    );
+                }
+            }
+            if let SummaryOutcome::Present(s) = &summary
+                && s.start != end
+            {
+                self.problem(
+                    end,
+                    ProblemKind::BadSummary,
+                    format!("summary starts at {}, not after the data end", s.start),
+                );
+            }
+            if let SummaryOutcome::Unfinished = summary {
+                // The file was cut inside the summary (or the footer is missing).
+                self.unreadable += (self.bytes.len() - end) as u64;
+            }
+        }
+        match summary {
+            SummaryOutcome::Unfinished => {
+                if self.stopped_by.is_none() || data_end_found {
+                    self.problems.push(Problem {
+                        offset: self.bytes.len() as u64,
+                        kind: ProblemKind::Unfinished,
+                        detail: "no footer and end magic: the writer never finished".into(),
+                    });
+                }
+            }
+            SummaryOutcome::None => {}
+            SummaryOutcome::Damaged(p) => {
+                if let Some((_, end, _)) = data_end {
+                    self.unreadable += (self.bytes.len() - end) as u64;
+                }
+                self.problems.push(p);
+            }
+            SummaryOutcome::Present(s) => {
+                self.stats.has_summary = true;
+                if let Some(stats) = &s.stats {
+                    self.check_counts(stats);
+                }
+            }
+        }
+        for (channel, (offset, count)) in std::mem::take(&mut self.unknown_channel) {
+            self.problems.push(Problem {
+                offset,
+                kind: ProblemKind::UnknownChannel,
+                detail: format!("{count} messages on undefined channel {channel} dropped"),
+            });
+        }
+    }
+
+    fn check_counts(&mut self, stats: &records::Statistics) {
+        let read = self.messages.len() as u64;
+        if stats.message_count != read {
+            self.problem(
+                self.bytes.len(),
+                ProblemKind::CountMismatch,
+                format!("summary counts {} messages, read {read}", stats.message_count),
+            );
+        } else if stats.channel_message_counts != self.per_channel
+            && !(stats.channel_message_counts.is_empty() && read == 0)
+        {
+            self.problem(
+                self.bytes.len(),
+                ProblemKind::CountMismatch,
+                "per-channel message counts differ from the summary".into(),
+            );
+        }
+        let chunks = self.stats.chunks + self.stats.bad_chunks;
+        if stats.chunk_count != chunks {
+            self.problem(
+                self.bytes.len(),
+                ProblemKind::CountMismatch,
+                format!("summary counts {} chunks, found {chunks}", stats.chunk_count),
+            );
+        }
+    }
+
+    fn into_log_file(self) -> LogFile {
+        let status = if self.problems.is_empty() && self.stopped_by.is_none() {
+            ReadStatus::Complete
+        } else {
+            ReadStatus::Recovered(Recovery {
+                messages: self.messages.len(),
+                unreadable_bytes: self.unreadable.min(self.bytes.len() as u64),
+                stopped_by: self.stopped_by,
+                problems: self.problems,
+            })
+        };
+        LogFile {
+            header: self.header,
+            metadata: self.metadata,
+            schemas: self.schemas,
+            channels: self.channels,
+            messages: self.messages,
+            status,
+            stats: self.stats,
+        }
+    }
+}

@@ -1,0 +1,515 @@
+//! The per-stage MCAP writer.
+
+use std::collections::{BTreeMap, HashMap};
+use std::fs::{File, OpenOptions};
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use mcap::records::{MessageHeader, Metadata};
+
+use crate::error::{Error, Result, io_err};
+use crate::naming::{self, StageLog};
+
+/// Name of the metadata record every file starts with.
+pub const RUN_INFO: &str = "run_info";
+
+/// Schema encoding of every schema this writer registers.
+pub const SCHEMA_ENCODING: &str = "jsonschema";
+
+/// Chunk compression.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[non_exhaustive]
+pub enum Compression {
+    /// zstd at its default level, single-threaded (the default).
+    #[default]
+    Zstd,
+    /// lz4: faster, compresses less.
+    Lz4,
+    /// No compression.
+    None,
+}
+
+/// Message encoding of a channel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum MessageEncoding {
+    /// CBOR documents (`cbor`): every pipeline event.
+    Cbor,
+    /// UTF-8 JSON documents (`json`): e.g. a Foxglove visualisation channel.
+    Json,
+}
+
+impl MessageEncoding {
+    /// The MCAP message-encoding string (`"cbor"` or `"json"`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            MessageEncoding::Cbor => "cbor",
+            MessageEncoding::Json => "json",
+        }
+    }
+}
+
+/// Options of a [`LogWriter`]. Start from [`WriterOptions::default`] and change fields.
+///
+/// ```
+/// use std::time::Duration;
+/// use pushgrasp_log::{Compression, WriterOptions};
+///
+/// let mut options = WriterOptions::default();
+/// options.compression = Compression::Lz4;
+/// options.sync_interval = None; // no fsync
+/// assert_eq!(options.flush_interval, Duration::from_secs(1));
+/// ```
+#[derive(Debug, Clone)]
+#[non_exhaustive]
+pub struct WriterOptions {
+    /// Chunk compression (default zstd; always with `compression_threads(0)`).
+    pub compression: Compression,
+    /// Target uncompressed chunk size in bytes (default 256 KiB). A chunk closes when a
+    /// message is written after the chunk has passed this size, or on a flush.
+    pub chunk_size: u64,
+    /// A write or [`LogWriter::maybe_flush`] flushes when at least this long has passed since
+    /// the last flush (default 1 s).
+    pub flush_interval: Duration,
+    /// After a flush, `sync_data()` the file when at least this long has passed since the last
+    /// sync (default `Some(1 s)`; `None` never syncs before `finish`). Costs one fsync (a few
+    /// ms) per interval at most; protects flushed data against power loss, not just crashes.
+    pub sync_interval: Option<Duration>,
+    /// Header `library` string; default `pushgrasp-log/<version> mcap-rust/<version>`.
+    pub library: Option<String>,
+    /// Header `profile` string (default empty: no well-known profile).
+    pub profile: String,
+}
+
+impl Default for WriterOptions {
+    fn default() -> Self {
+        Self {
+            compression: Compression::Zstd,
+            chunk_size: 256 * 1024,
+            flush_interval: Duration::from_secs(1),
+            sync_interval: Some(Duration::from_secs(1)),
+            library: None,
+            profile: String::new(),
+        }
+    }
+}
+
+/// The default header `library` string of files written by this crate.
+pub fn default_library() -> String {
+    format!(
+        "pushgrasp-log/{} {}",
+        env!("CARGO_PKG_VERSION"),
+        mcap::LIBRARY_IDENTIFIER
+    )
+}
+
+pub(crate) fn mcap_options(
+    compression: Compression,
+    chunk_size: u64,
+    library: String,
+    profile: String,
+) -> mcap::WriteOptions {
+    let compression = match compression {
+        Compression::Zstd => Some(mcap::Compression::Zstd),
+        Compression::Lz4 => Some(mcap::Compression::Lz4),
+        Compression::None => None,
+    };
+    mcap::WriteOptions::new()
+        .compression(compression)
+        // The default is one zstd worker per physical CPU: on our 2-core machines that halves
+        // throughput on compressible data and competes with the pipeline.
+        .compression_threads(0)
+        .chunk_size(Some(chunk_size.max(1)))
+        .library(library)
+        .profile(profile)
+}
+
+/// Handle of a schema registered with [`LogWriter::add_schema`]. Never id 0.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct SchemaId(u16);
+
+impl SchemaId {
+    /// The MCAP schema id (1 or more).
+    pub fn get(self) -> u16 {
+        self.0
+    }
+}
+
+/// Handle of a channel registered with [`LogWriter::add_channel`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct ChannelId(u16);
+
+impl ChannelId {
+    /// The MCAP channel id.
+    pub fn get(self) -> u16 {
+        self.0
+    }
+}
+
+/// What [`LogWriter::write`] stamped on a message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Stamp {
+    /// Per-channel sequence number: the n-th message of a channel has sequence n (from 1).
+    pub sequence: u32,
+    /// Wall-clock nanoseconds since the Unix epoch, non-decreasing within the file.
+    pub log_time: u64,
+    /// The publish time written (the caller's, or `log_time`).
+    pub publish_time: u64,
+}
+
+/// Returned by [`LogWriter::finish`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+#[non_exhaustive]
+pub struct WriteSummary {
+    /// The file written.
+    pub path: PathBuf,
+    /// Messages written.
+    pub messages: u64,
+    /// Chunks written.
+    pub chunks: u32,
+    /// Final file size in bytes.
+    pub bytes: u64,
+}
+
+struct ChannelState {
+    topic: String,
+    next_sequence: u32,
+}
+
+/// Writes one stage's MCAP log. One writer per stage process.
+///
+/// * The file is created with `create_new`: an existing file is never overwritten.
+/// * A [`RUN_INFO`] metadata record (the caller's map, verbatim) is written first, before any
+///   schema, and flushed to the file at once.
+/// * Schemas are JSON Schema bytes (encoding `jsonschema`), channels are `/<stage>/<stream>`
+///   with message encoding `cbor` or `json`.
+/// * `log_time` is `SystemTime` in ns since the Unix epoch, clamped to be non-decreasing
+///   within the file; `publish_time` is the caller's or `log_time`; sequence numbers count
+///   per channel from 1.
+/// * The open chunk is closed and flushed by [`flush`](Self::flush), by
+///   [`maybe_flush`](Self::maybe_flush) and by `write` once
+///   [`flush_interval`](WriterOptions::flush_interval) has passed. Only closed chunks survive a
+///   crash.
+/// * [`finish`](Self::finish) writes the summary and footer. Dropping an unfinished writer
+///   finishes it too (errors ignored, never panics); a killed process does not, and its file
+///   must be read with [`read`](crate::read) (which recovers it) or [`recover`](crate::recover).
+///
+/// ```
+/// use std::collections::BTreeMap;
+/// use pushgrasp_log::{LogWriter, MessageEncoding, StageLog, WriterOptions};
+///
+/// let dir = tempfile::tempdir()?;
+/// let log = StageLog::new("run-1", "worker", Some("0"))?;
+/// let run_info = BTreeMap::from([("run_id".to_string(), "run-1".to_string())]);
+/// let mut w = LogWriter::create(dir.path(), &log, &run_info, WriterOptions::default())?;
+/// let schema = w.add_schema("pushgrasp.EvalResult", br#"{"type":"object"}"#)?;
+/// let ch = w.add_channel("results", schema, MessageEncoding::Cbor, &BTreeMap::new())?;
+/// let stamp = w.write(ch, &[0xa0])?; // an empty CBOR map
+/// assert_eq!(stamp.sequence, 1);
+/// w.flush()?;
+/// let summary = w.finish()?;
+/// assert_eq!(summary.messages, 1);
+/// assert!(summary.path.ends_with("run-1/worker-0.mcap"));
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+pub struct LogWriter {
+    inner: Option<mcap::Writer<BufWriter<File>>>,
+    path: PathBuf,
+    stage: String,
+    sync_file: Option<File>,
+    options: WriterOptions,
+    schemas: Vec<u16>,
+    channels: HashMap<u16, ChannelState>,
+    last_log_time: u64,
+    last_flush: Instant,
+    last_sync: Instant,
+    pending_messages: u64,
+    messages: u64,
+}
+
+impl std::fmt::Debug for LogWriter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LogWriter")
+            .field("path", &self.path)
+            .field("stage", &self.stage)
+            .field("messages", &self.messages)
+            .field("open", &self.inner.is_some())
+            .finish_non_exhaustive()
+    }
+}
+
+impl LogWriter {
+    /// Creates `dir/<run-id>/<stage>[-<instance>].mcap` (and the run directory).
+    pub fn create(
+        dir: impl AsRef<Path>,
+        log: &StageLog,
+        run_info: &BTreeMap<String, String>,
+        options: WriterOptions,
+    ) -> Result<Self> {
+        let run_dir = log.run_dir_in(dir);
+        std::fs::create_dir_all(&run_dir).map_err(io_err(&run_dir))?;
+        Self::create_at(run_dir.join(log.file_name()), log.stage(), run_info, options)
+    }
+
+    /// Creates a log at an explicit `path` for `stage` (topics `/<stage>/<stream>`). The
+    /// parent directory must exist.
+    pub fn create_at(
+        path: impl AsRef<Path>,
+        stage: &str,
+        run_info: &BTreeMap<String, String>,
+        options: WriterOptions,
+    ) -> Result<Self> {
+        naming::validate_stage(stage)?;
+        let path = path.as_ref().to_path_buf();
+        let file = OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&path)
+            .map_err(io_err(&path))?;
+        let sync_file = match options.sync_interval {
+            Some(_) => Some(file.try_clone().map_err(io_err(&path))?),
+            None => None,
+        };
+        let library = options.library.clone().unwrap_or_else(default_library);
+        let mut inner = mcap_options(
+            options.compression,
+            options.chunk_size,
+            library,
+            options.profile.clone(),
+        )
+        .create(BufWriter::with_capacity(128 * 1024, file))?;
+        // Metadata closes the open chunk, so it goes first: before any schema or channel.
+        inner.write_metadata(&Metadata {
+            name: RUN_INFO.to_owned(),
+            metadata: run_info.clone(),
+        })?;
+        // No chunk is open yet: this only pushes header and run_info to the file, so even a
+        // stage killed before its first flush leaves a file that says which run it was.
+        inner.flush()?;
+        let now = Instant::now();
+        Ok(Self {
+            inner: Some(inner),
+            path,
+            stage: stage.to_owned(),
+            sync_file,
+            options,
+            schemas: Vec::new(),
+            channels: HashMap::new(),
+            last_log_time: 0,
+            last_flush: now,
+            last_sync: now,
+            pending_messages: 0,
+            messages: 0,
+        })
+    }
+
+    /// The file being written.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The stage name (first topic segment).
+    pub fn stage(&self) -> &str {
+        &self.stage
+    }
+
+    /// Messages written so far.
+    pub fn messages(&self) -> u64 {
+        self.messages
+    }
+
+    fn inner(&mut self) -> Result<&mut mcap::Writer<BufWriter<File>>> {
+        self.inner.as_mut().ok_or(Error::WriterClosed)
+    }
+
+    /// Registers a JSON Schema (`schema` = the exact file bytes, stored byte-exact) under
+    /// `name`, e.g. `pushgrasp.EvalResult`. The bytes must parse as JSON. Registering the same
+    /// name and bytes again returns the same id.
+    pub fn add_schema(&mut self, name: &str, schema: &[u8]) -> Result<SchemaId> {
+        if name.is_empty() {
+            return Err(Error::InvalidSchema {
+                name: name.to_owned(),
+                reason: "the schema name is empty".to_owned(),
+            });
+        }
+        if let Err(e) = serde_json::from_slice::<serde_json::Value>(schema) {
+            return Err(Error::InvalidSchema {
+                name: name.to_owned(),
+                reason: format!("not a JSON document: {e}"),
+            });
+        }
+        let id = self.inner()?.add_schema(name, SCHEMA_ENCODING, schema)?;
+        if !self.schemas.contains(&id) {
+            self.schemas.push(id);
+        }
+        Ok(SchemaId(id))
+    }
+
+    /// Registers the channel `/<stage>/<stream>` with a schema from
+    /// [`add_schema`](Self::add_schema). The same arguments again return the same id.
+    pub fn add_channel(
+        &mut self,
+        stream: &str,
+        schema: SchemaId,
+        encoding: MessageEncoding,
+        metadata: &BTreeMap<String, String>,
+    ) -> Result<ChannelId> {
+        let topic = naming::topic(&self.stage, stream)?;
+        if !self.schemas.contains(&schema.0) {
+            return Err(Error::UnknownId {
+                what: "schema",
+                id: schema.0,
+            });
+        }
+        let id = self
+            .inner()?
+            .add_channel(schema.0, &topic, encoding.as_str(), metadata)?;
+        self.channels.entry(id).or_insert(ChannelState {
+            topic,
+            next_sequence: 1,
+        });
+        Ok(ChannelId(id))
+    }
+
+    /// The topic of a channel of this writer.
+    pub fn topic(&self, channel: ChannelId) -> Option<&str> {
+        self.channels.get(&channel.0).map(|c| c.topic.as_str())
+    }
+
+    /// Writes one message with `publish_time = log_time`. See [`Stamp`].
+    pub fn write(&mut self, channel: ChannelId, data: &[u8]) -> Result<Stamp> {
+        self.write_message(channel, None, data)
+    }
+
+    /// Writes one message with the caller's `publish_time` (ns; e.g. the producer's send time).
+    pub fn write_with_publish_time(
+        &mut self,
+        channel: ChannelId,
+        publish_time: u64,
+        data: &[u8],
+    ) -> Result<Stamp> {
+        self.write_message(channel, Some(publish_time), data)
+    }
+
+    fn write_message(
+        &mut self,
+        channel: ChannelId,
+        publish_time: Option<u64>,
+        data: &[u8],
+    ) -> Result<Stamp> {
+        if self.inner.is_none() {
+            return Err(Error::WriterClosed);
+        }
+        let log_time = now_ns()?.max(self.last_log_time);
+        let state = self.channels.get_mut(&channel.0).ok_or(Error::UnknownId {
+            what: "channel",
+            id: channel.0,
+        })?;
+        let stamp = Stamp {
+            sequence: state.next_sequence,
+            log_time,
+            publish_time: publish_time.unwrap_or(log_time),
+        };
+        let header = MessageHeader {
+            channel_id: channel.0,
+            sequence: stamp.sequence,
+            log_time: stamp.log_time,
+            publish_time: stamp.publish_time,
+        };
+        self.inner()?.write_to_known_channel(&header, data)?;
+        if let Some(state) = self.channels.get_mut(&channel.0) {
+            // Wraps after 2^32 - 1 messages, skipping 0 (which means "not numbered").
+            state.next_sequence = state.next_sequence.wrapping_add(1).max(1);
+        }
+        self.last_log_time = log_time;
+        self.pending_messages += 1;
+        self.messages += 1;
+        self.maybe_flush()?;
+        Ok(stamp)
+    }
+
+    /// Writes another metadata record (e.g. final statistics). It closes the open chunk.
+    pub fn write_metadata(&mut self, name: &str, map: &BTreeMap<String, String>) -> Result<()> {
+        self.inner()?.write_metadata(&Metadata {
+            name: name.to_owned(),
+            metadata: map.clone(),
+        })?;
+        Ok(())
+    }
+
+    /// Flushes if messages are pending and [`flush_interval`](WriterOptions::flush_interval)
+    /// has passed since the last flush. Cheap; call it often (e.g. on every loop wake-up).
+    /// Returns whether it flushed.
+    pub fn maybe_flush(&mut self) -> Result<bool> {
+        if self.pending_messages > 0 && self.last_flush.elapsed() >= self.options.flush_interval {
+            self.flush()?;
+            return Ok(true);
+        }
+        Ok(false)
+    }
+
+    /// Closes the open chunk (if it holds messages) and flushes it to the file, then
+    /// `sync_data()`s if the sync interval has passed. Call it at the end of every batch.
+    pub fn flush(&mut self) -> Result<()> {
+        if self.pending_messages == 0 {
+            // Nothing to make durable; avoids chunks holding only schema/channel records.
+            return Ok(());
+        }
+        self.inner()?.flush()?;
+        self.pending_messages = 0;
+        self.last_flush = Instant::now();
+        if let (Some(file), Some(interval)) = (&self.sync_file, self.options.sync_interval)
+            && self.last_sync.elapsed() >= interval
+        {
+            file.sync_data().map_err(io_err(&self.path))?;
+            self.last_sync = Instant::now();
+        }
+        Ok(())
+    }
+
+    /// Writes the summary, footer and end magic, flushes and (if syncing is on) syncs.
+    pub fn finish(mut self) -> Result<WriteSummary> {
+        let mut inner = self.inner.take().ok_or(Error::WriterClosed)?;
+        let summary = inner.finish()?;
+        let file = inner
+            .into_inner()
+            .into_inner()
+            .map_err(|e| Error::Io {
+                path: self.path.clone(),
+                source: e.into_error(),
+            })?;
+        if self.options.sync_interval.is_some() {
+            file.sync_all().map_err(io_err(&self.path))?;
+        }
+        let bytes = file.metadata().map_err(io_err(&self.path))?.len();
+        let stats = summary.stats.unwrap_or_default();
+        Ok(WriteSummary {
+            path: self.path.clone(),
+            messages: stats.message_count,
+            chunks: stats.chunk_count,
+            bytes,
+        })
+    }
+}
+
+impl Drop for LogWriter {
+    fn drop(&mut self) {
+        if let Some(mut inner) = self.inner.take() {
+            // Safety net only: errors cannot be reported from Drop, and a panic here could
+            // abort a process that is already unwinding.
+            let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(move || {
+                let _ = inner.finish();
+                drop(inner);
+            }));
+        }
+    }
+}
+
+/// Wall-clock nanoseconds since the Unix epoch (the one clock of all stage processes).
+pub fn now_ns() -> Result<u64> {
+    let since = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_err(|_| Error::Clock)?;
+    u64::try_from(since.as_nanos()).map_err(|_| Error::Clock)
+}
