@@ -1,1 +1,56 @@
-fn main() {}
+//! `pushgrasp`: robust parallel-jaw push-grasp planning under shape uncertainty.
+
+mod args;
+mod commands;
+mod exit;
+mod report;
+
+use clap::{Parser, Subcommand};
+
+/// Plans parallel-jaw push grasps on polygonal parts with uncertain shape.
+///
+/// For each candidate grasp, pushgrasp estimates by Monte Carlo over sampled
+/// shape perturbations a lower bound Q (in percent) on the probability that
+/// jaw 1 pushes the part into alignment without slipping and jaw 2 then
+/// achieves force closure. It ranks the grasps and reports the best, g*.
+///
+/// Exit codes: 0 success, 1 runtime failure, 2 bad usage, 3 invalid input
+/// (polygon, file or parameter), 4 replay divergence.
+#[derive(Debug, Parser)]
+#[command(name = "pushgrasp", version, about, long_about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Rank every candidate grasp of one part (the main job).
+    Plan(commands::plan::PlanArgs),
+    /// Evaluate one jaw-1 approach on one exact shape and explain every step.
+    Eval(commands::eval::EvalArgs),
+    /// The paper's parameter grid (d_C x |Phi| x rho): Q*, time and |G| per setting.
+    Sweep(commands::sweep::SweepArgs),
+    /// Q*(n) for n = 1..N and the n after which g* stops changing, as CSV.
+    Convergence(commands::convergence::ConvergenceArgs),
+    /// List the built-in parts.
+    Shapes(commands::shapes::ShapesArgs),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Plan(a) => commands::plan::run(a),
+        Command::Eval(a) => commands::eval::run(a),
+        Command::Sweep(a) => commands::sweep::run(a),
+        Command::Convergence(a) => commands::convergence::run(a),
+        Command::Shapes(a) => commands::shapes::run(a),
+    };
+    match result {
+        Ok(()) => std::process::exit(exit::OK),
+        Err(error) => {
+            eprintln!("error: {error:#}");
+            std::process::exit(exit::code_for(&error));
+        }
+    }
+}

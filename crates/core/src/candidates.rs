@@ -90,7 +90,11 @@ impl CandidateSet {
             g.index = i;
         }
         let groups = group_by_direction(&grasps);
-        let contact_points = grasps.iter().map(|g| g.contact_index + 1).max().unwrap_or(0);
+        let contact_points = grasps
+            .iter()
+            .map(|g| g.contact_index + 1)
+            .max()
+            .unwrap_or(0);
         CandidateSet {
             grasps,
             groups,
@@ -135,7 +139,8 @@ pub fn generate_candidates(s0: &Polygon, sc: &Polygon, rho: f64, angles: &[f64])
         let count = ((rho * (b - a).norm() / mean_length).round() as usize).max(1);
         for k in 0..count {
             let on_sc = a + (b - a) * ((k as f64 + 0.5) / count as f64);
-            let (projection, (segment, _)) = boundary.project_local_point_and_get_location(&on_sc, false);
+            let (projection, (segment, _)) =
+                boundary.project_local_point_and_get_location(&on_sc, false);
             let point = projection.point;
             let edge = segment as usize;
             let (ea, eb) = s0.edge(edge);
@@ -173,7 +178,10 @@ pub fn generate_candidates(s0: &Polygon, sc: &Polygon, rho: f64, angles: &[f64])
 fn group_by_direction(grasps: &[CandidateGrasp]) -> Vec<DirectionGroup> {
     let mut by_key: BTreeMap<(usize, usize), Vec<usize>> = BTreeMap::new();
     for g in grasps {
-        by_key.entry((g.edge, g.angle_index)).or_default().push(g.index);
+        by_key
+            .entry((g.edge, g.angle_index))
+            .or_default()
+            .push(g.index);
     }
     by_key
         .into_values()
@@ -212,7 +220,12 @@ mod tests {
         let rect = poly(&[(0.0, 0.0), (20.0, 0.0), (20.0, 10.0), (0.0, 10.0)]);
         let set = generate_candidates(&rect, &rect, 3.0, &[0.0]);
         assert_eq!(set.contact_points(), 12);
-        let on_bottom: Vec<f64> = set.grasps().iter().filter(|g| g.edge == 0).map(|g| g.point.x).collect();
+        let on_bottom: Vec<f64> = set
+            .grasps()
+            .iter()
+            .filter(|g| g.edge == 0)
+            .map(|g| g.point.x)
+            .collect();
         assert_eq!(on_bottom, vec![2.5, 7.5, 12.5, 17.5]);
         assert_eq!(set.grasps()[0].direction, Vector::new(0.0, 1.0));
     }

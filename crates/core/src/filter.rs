@@ -64,7 +64,9 @@ pub fn filter_polygon(polygon: &Polygon, distance_fraction: f64) -> Filtered {
         }
         kept.sort_unstable();
         let points: Vec<Point> = kept.iter().map(|&i| v[i]).collect();
-        if geometry::signed_area(&points) > 0.0 && geometry::first_self_intersection(&points).is_none() {
+        if geometry::signed_area(&points) > 0.0
+            && geometry::first_self_intersection(&points).is_none()
+        {
             best = Some(kept);
         }
     }
@@ -125,7 +127,14 @@ mod tests {
 
     #[test]
     fn zero_distance_merges_only_collinear_vertices() {
-        let p = poly(&[(0.0, 0.0), (5.0, 0.0), (10.0, 0.0), (10.0, 10.0), (5.0, 10.5), (0.0, 10.0)]);
+        let p = poly(&[
+            (0.0, 0.0),
+            (5.0, 0.0),
+            (10.0, 0.0),
+            (10.0, 10.0),
+            (5.0, 10.5),
+            (0.0, 10.0),
+        ]);
         let f = filter_polygon(&p, 0.0);
         assert_eq!(f.kept, vec![0, 2, 3, 4, 5]);
     }
@@ -134,13 +143,25 @@ mod tests {
     fn a_cut_through_a_collinear_vertex_still_merges_it() {
         // Vertex 0 sits in the middle of the bottom edge: only cuts that do not
         // keep it as a chain end can drop it.
-        let p = poly(&[(5.0, 0.0), (10.0, 0.0), (10.0, 10.0), (0.0, 10.0), (0.0, 0.0)]);
+        let p = poly(&[
+            (5.0, 0.0),
+            (10.0, 0.0),
+            (10.0, 10.0),
+            (0.0, 10.0),
+            (0.0, 0.0),
+        ]);
         assert_eq!(filter_polygon(&p, 0.0).polygon.len(), 4);
     }
 
     #[test]
     fn small_bumps_are_removed_at_a_larger_distance() {
-        let p = poly(&[(0.0, 0.0), (50.0, 1.0), (100.0, 0.0), (100.0, 100.0), (0.0, 100.0)]);
+        let p = poly(&[
+            (0.0, 0.0),
+            (50.0, 1.0),
+            (100.0, 0.0),
+            (100.0, 100.0),
+            (0.0, 100.0),
+        ]);
         assert_eq!(filter_polygon(&p, 0.0).polygon.len(), 5);
         assert_eq!(filter_polygon(&p, 0.02).polygon.len(), 4);
     }

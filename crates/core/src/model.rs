@@ -52,9 +52,15 @@ impl FromStr for GripperWidth {
     /// `25%` (of `D_max`) or `50` (polygon units).
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         let s = s.trim();
-        let bad = || format!("invalid gripper width `{s}`: expected a length like `50` or a percentage of the part diameter like `25%`");
+        let bad = || {
+            format!(
+                "invalid gripper width `{s}`: expected a length like `50` or a percentage of the part diameter like `25%`"
+            )
+        };
         let width = match s.strip_suffix('%') {
-            Some(pct) => GripperWidth::FractionOfDiameter(pct.trim().parse::<f64>().map_err(|_| bad())? / 100.0),
+            Some(pct) => GripperWidth::FractionOfDiameter(
+                pct.trim().parse::<f64>().map_err(|_| bad())? / 100.0,
+            ),
             None => GripperWidth::Absolute(s.parse().map_err(|_| bad())?),
         };
         Ok(width)
@@ -141,7 +147,12 @@ pub struct ParamError {
 impl PlanParams {
     /// Checks every parameter's range.
     pub fn validate(&self) -> Result<(), ParamError> {
-        fn check(ok: bool, name: &'static str, value: impl fmt::Display, expected: &str) -> Result<(), ParamError> {
+        fn check(
+            ok: bool,
+            name: &'static str,
+            value: impl fmt::Display,
+            expected: &str,
+        ) -> Result<(), ParamError> {
             if ok {
                 Ok(())
             } else {
@@ -153,8 +164,18 @@ impl PlanParams {
             }
         }
         let fraction = |v: f64| v.is_finite() && (0.0..1.0).contains(&v);
-        check(fraction(self.input_filter), "d_I (--di)", self.input_filter, "a fraction of R_max in [0, 1)")?;
-        check(fraction(self.coarse_filter), "d_C (--dc)", self.coarse_filter, "a fraction of R_max in [0, 1)")?;
+        check(
+            fraction(self.input_filter),
+            "d_I (--di)",
+            self.input_filter,
+            "a fraction of R_max in [0, 1)",
+        )?;
+        check(
+            fraction(self.coarse_filter),
+            "d_C (--dc)",
+            self.coarse_filter,
+            "a fraction of R_max in [0, 1)",
+        )?;
         check(
             self.density.is_finite() && self.density > 0.0 && self.density <= 1000.0,
             "rho (--rho)",
@@ -183,10 +204,23 @@ impl PlanParams {
             GripperWidth::FractionOfDiameter(f) => f.is_finite() && f > 0.0 && f <= 10.0,
             GripperWidth::Absolute(w) => w.is_finite() && w > 0.0,
         };
-        check(width_ok, "gripper width (--gripper-width)", self.gripper_width, "a positive length or percentage of D_max")?;
-        for (name, sigma) in [("vertex sigma (--vertex-sigma)", self.vertex_sigma), ("centre-of-mass sigma (--com-sigma)", self.com_sigma)] {
+        check(
+            width_ok,
+            "gripper width (--gripper-width)",
+            self.gripper_width,
+            "a positive length or percentage of D_max",
+        )?;
+        for (name, sigma) in [
+            ("vertex sigma (--vertex-sigma)", self.vertex_sigma),
+            ("centre-of-mass sigma (--com-sigma)", self.com_sigma),
+        ] {
             let v = sigma.resolve(1.0);
-            check(v.is_finite() && v >= 0.0, name, sigma, "a finite value >= 0")?;
+            check(
+                v.is_finite() && v >= 0.0,
+                name,
+                sigma,
+                "a finite value >= 0",
+            )?;
         }
         check(
             (1..=10_000_000).contains(&self.perturbations),
@@ -256,7 +290,11 @@ impl ObjectModel {
     /// assert!((model.gripper_width - 0.25 * 50_000f64.sqrt()).abs() < 1e-9);
     /// assert!(!model.candidates.is_empty());
     /// ```
-    pub fn build(input: &[Point], center_of_mass: Option<Point>, params: PlanParams) -> Result<ObjectModel, ModelError> {
+    pub fn build(
+        input: &[Point],
+        center_of_mass: Option<Point>,
+        params: PlanParams,
+    ) -> Result<ObjectModel, ModelError> {
         params.validate()?;
         let (input, input_report) = Polygon::validate(input)?;
         let nominal = filter_polygon(&input, params.input_filter).polygon;
@@ -268,7 +306,8 @@ impl ObjectModel {
                 y: center_of_mass.y,
             });
         }
-        let candidates = generate_candidates(&nominal, &coarse, params.density, &params.approach_angles());
+        let candidates =
+            generate_candidates(&nominal, &coarse, params.density, &params.approach_angles());
         let r_max = nominal.max_radius();
         let uncertainty = Uncertainty {
             sigma_vertex: params.vertex_sigma.resolve(r_max),
@@ -321,7 +360,15 @@ mod tests {
 
     #[test]
     fn a_bad_polygon_is_reported_as_such() {
-        let err = ObjectModel::build(&[Point::new(0.0, 0.0), Point::new(1.0, 0.0)], None, PlanParams::default()).unwrap_err();
-        assert!(matches!(err, ModelError::Polygon(PolygonError::TooFewVertices { count: 2 })));
+        let err = ObjectModel::build(
+            &[Point::new(0.0, 0.0), Point::new(1.0, 0.0)],
+            None,
+            PlanParams::default(),
+        )
+        .unwrap_err();
+        assert!(matches!(
+            err,
+            ModelError::Polygon(PolygonError::TooFewVertices { count: 2 })
+        ));
     }
 }

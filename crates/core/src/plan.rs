@@ -24,7 +24,13 @@ pub struct ShapeEvaluation {
 impl ObjectModel {
     /// Perturbation `k` of this model's nominal shape.
     pub fn perturbation(&self, k: u64) -> Perturbation {
-        perturb(self.nominal.vertices(), self.center_of_mass, &self.uncertainty, self.params.seed, k)
+        perturb(
+            self.nominal.vertices(),
+            self.center_of_mass,
+            &self.uncertainty,
+            self.params.seed,
+            k,
+        )
     }
 
     /// Evaluates every candidate on `perturbation`.
@@ -32,7 +38,9 @@ impl ObjectModel {
         let part = Part::new(perturbation.vertices.clone(), perturbation.center_of_mass);
         let validity = part.validity();
         let mut outcomes = vec![Outcome::failed(Verdict::InvalidShape); self.candidates.len()];
-        if validity == ShapeValidity::Simple || self.params.invalid_shapes == InvalidShapes::Evaluate {
+        if validity == ShapeValidity::Simple
+            || self.params.invalid_shapes == InvalidShapes::Evaluate
+        {
             evaluate_shape(&self.candidates, &part, &self.push, scratch, &mut outcomes);
         }
         ShapeEvaluation {
@@ -52,7 +60,13 @@ impl ObjectModel {
     pub fn evaluate_nominal(&self) -> Vec<Outcome> {
         let part = Part::new(self.nominal.vertices().to_vec(), self.center_of_mass);
         let mut outcomes = vec![Outcome::failed(Verdict::Missed); self.candidates.len()];
-        evaluate_shape(&self.candidates, &part, &self.push, &mut Scratch::default(), &mut outcomes);
+        evaluate_shape(
+            &self.candidates,
+            &part,
+            &self.push,
+            &mut Scratch::default(),
+            &mut outcomes,
+        );
         outcomes
     }
 }
@@ -105,7 +119,12 @@ impl PlanReport {
     /// Candidate indices ranked by `Q` (descending; lower index first on ties).
     pub fn ranking(&self) -> Vec<usize> {
         let mut order: Vec<usize> = (0..self.grasps.len()).collect();
-        order.sort_by(|&a, &b| self.grasps[b].q.total_cmp(&self.grasps[a].q).then(a.cmp(&b)));
+        order.sort_by(|&a, &b| {
+            self.grasps[b]
+                .q
+                .total_cmp(&self.grasps[a].q)
+                .then(a.cmp(&b))
+        });
         order
     }
 
@@ -167,7 +186,10 @@ impl Aggregator {
     /// Folds the evaluation of perturbation `next_k()`. Evaluations for other
     /// `k`, or after the fold is done, are ignored and `false` is returned.
     pub fn add(&mut self, evaluation: &ShapeEvaluation) -> bool {
-        if self.is_done() || evaluation.k != self.next_k() || evaluation.outcomes.len() != self.verdict_counts.len() {
+        if self.is_done()
+            || evaluation.k != self.next_k()
+            || evaluation.outcomes.len() != self.verdict_counts.len()
+        {
             return false;
         }
         match evaluation.validity {
@@ -178,7 +200,8 @@ impl Aggregator {
         for (counts, outcome) in self.verdict_counts.iter_mut().zip(&evaluation.outcomes) {
             counts[outcome.verdict.code() as usize] += 1;
         }
-        self.quality.add(&evaluation.outcomes, evaluation.log_density);
+        self.quality
+            .add(&evaluation.outcomes, evaluation.log_density);
         if self.next_k() < self.limit && self.stop_rule.should_stop(&self.quality) {
             self.stopped = true;
         }
@@ -200,8 +223,12 @@ impl Aggregator {
             .filter(|(_, o)| o.verdict.is_success())
             .map(|(i, _)| i)
             .collect();
-        let also_best = force_closure.iter().filter(|&&i| grasps[i].q == q_star).count();
-        let mean_q = force_closure.iter().map(|&i| grasps[i].q).sum::<f64>() / force_closure.len().max(1) as f64;
+        let also_best = force_closure
+            .iter()
+            .filter(|&&i| grasps[i].q == q_star)
+            .count();
+        let mean_q = force_closure.iter().map(|&i| grasps[i].q).sum::<f64>()
+            / force_closure.len().max(1) as f64;
         let nominal = NominalComparison {
             fraction_best: if force_closure.is_empty() {
                 0.0

@@ -278,8 +278,14 @@ mod tests {
 
     #[test]
     fn bow_tie_names_the_crossing_edges_in_input_order() {
-        let err = Polygon::new(&pts(&[(0.0, 0.0), (0.0, 0.0), (1.0, 1.0), (1.0, 0.0), (0.0, 1.0)]))
-            .unwrap_err();
+        let err = Polygon::new(&pts(&[
+            (0.0, 0.0),
+            (0.0, 0.0),
+            (1.0, 1.0),
+            (1.0, 0.0),
+            (0.0, 1.0),
+        ]))
+        .unwrap_err();
         assert_eq!(
             err,
             PolygonError::SelfIntersection {

@@ -39,8 +39,16 @@ pub fn wilson_interval(p_hat: f64, n: f64) -> (f64, f64) {
     let centre = (p_hat + z2 / (2.0 * n)) / denom;
     let half = Z95 * (p_hat * (1.0 - p_hat) / n + z2 / (4.0 * n * n)).sqrt() / denom;
     // At p_hat = 0 or 1 one bound is exactly 0 or 1; avoid rounding just inside it.
-    let lo = if p_hat <= 0.0 { 0.0 } else { (centre - half).max(0.0) };
-    let hi = if p_hat >= 1.0 { 1.0 } else { (centre + half).min(1.0) };
+    let lo = if p_hat <= 0.0 {
+        0.0
+    } else {
+        (centre - half).max(0.0)
+    };
+    let hi = if p_hat >= 1.0 {
+        1.0
+    } else {
+        (centre + half).min(1.0)
+    };
     (100.0 * lo, 100.0 * hi)
 }
 
@@ -72,7 +80,11 @@ impl Convergence {
     pub fn best_stable_from(&self) -> usize {
         match self.best.last() {
             None => 0,
-            Some(last) => self.best.iter().rposition(|b| b != last).map_or(1, |i| i + 2),
+            Some(last) => self
+                .best
+                .iter()
+                .rposition(|b| b != last)
+                .map_or(1, |i| i + 2),
         }
     }
 }
@@ -115,7 +127,11 @@ impl QualityAccumulator {
     }
 
     /// Adds the next perturbation from per-grasp success flags.
-    pub fn add_successes(&mut self, successes: impl ExactSizeIterator<Item = bool>, log_density: f64) {
+    pub fn add_successes(
+        &mut self,
+        successes: impl ExactSizeIterator<Item = bool>,
+        log_density: f64,
+    ) {
         debug_assert_eq!(successes.len(), self.successes.len());
         self.evaluations += 1;
         let weight = match self.weighting {
@@ -216,7 +232,13 @@ mod tests {
 
     fn outcomes(bits: &[bool]) -> Vec<Outcome> {
         bits.iter()
-            .map(|&b| Outcome::failed(if b { Verdict::ForceClosure } else { Verdict::Slips }))
+            .map(|&b| {
+                Outcome::failed(if b {
+                    Verdict::ForceClosure
+                } else {
+                    Verdict::Slips
+                })
+            })
             .collect()
     }
 
@@ -231,7 +253,10 @@ mod tests {
         assert_eq!(acc.q(1), 50.0);
         assert_eq!(acc.best(), (0, 75.0));
         assert_eq!(acc.convergence().best, vec![0, 0, 0, 0]);
-        assert_eq!(acc.convergence().q_star, vec![100.0, 100.0, 200.0 / 3.0, 75.0]);
+        assert_eq!(
+            acc.convergence().q_star,
+            vec![100.0, 100.0, 200.0 / 3.0, 75.0]
+        );
     }
 
     #[test]

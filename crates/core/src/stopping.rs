@@ -54,7 +54,9 @@ impl StopRule {
                     return false;
                 }
                 let now = curve[n - 1];
-                curve[n - 1 - window..n].iter().all(|q| (q - now).abs() <= tolerance * now)
+                curve[n - 1 - window..n]
+                    .iter()
+                    .all(|q| (q - now).abs() <= tolerance * now)
             }
             StopRule::Confidence {
                 half_width,
@@ -74,9 +76,13 @@ impl StopRule {
     pub fn validate(&self) -> Result<(), String> {
         match *self {
             StopRule::Fixed => Ok(()),
-            StopRule::MovingWindow { window, tolerance, .. } => {
+            StopRule::MovingWindow {
+                window, tolerance, ..
+            } => {
                 if window == 0 || !(tolerance.is_finite() && tolerance >= 0.0) {
-                    Err(format!("moving-window rule needs window >= 1 and a tolerance >= 0 (got {window}, {tolerance})"))
+                    Err(format!(
+                        "moving-window rule needs window >= 1 and a tolerance >= 0 (got {window}, {tolerance})"
+                    ))
                 } else {
                     Ok(())
                 }
@@ -85,7 +91,9 @@ impl StopRule {
                 if half_width.is_finite() && half_width > 0.0 {
                     Ok(())
                 } else {
-                    Err(format!("confidence rule needs a half-width > 0 percentage points (got {half_width})"))
+                    Err(format!(
+                        "confidence rule needs a half-width > 0 percentage points (got {half_width})"
+                    ))
                 }
             }
         }
@@ -101,7 +109,11 @@ mod tests {
     fn run(rule: StopRule, bits: impl Iterator<Item = bool>) -> Option<u64> {
         let mut acc = QualityAccumulator::new(1, Weighting::Uniform);
         for b in bits {
-            let v = if b { Verdict::ForceClosure } else { Verdict::Slips };
+            let v = if b {
+                Verdict::ForceClosure
+            } else {
+                Verdict::Slips
+            };
             acc.add(&[Outcome::failed(v)], 0.0);
             if rule.should_stop(&acc) {
                 return Some(acc.evaluations());
@@ -118,7 +130,10 @@ mod tests {
     #[test]
     fn moving_window_stops_once_q_star_settles() {
         // Always successful: Q* = 100 from the start; stops at the first allowed n.
-        assert_eq!(run(StopRule::moving_window(), std::iter::repeat_n(true, 100)), Some(21));
+        assert_eq!(
+            run(StopRule::moving_window(), std::iter::repeat_n(true, 100)),
+            Some(21)
+        );
         // Alternating successes: Q* hovers near 50 and settles after a while.
         let n = run(StopRule::moving_window(), (0..500).map(|i| i % 2 == 0)).unwrap();
         assert!((21..=100).contains(&n), "{n}");

@@ -76,7 +76,9 @@ impl FromStr for SigmaSpec {
 
     /// Parses `paper:0.2`, `rel:0.03`, `abs:6.3` or `6.3`.
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        let err = || SigmaParseError { input: s.to_string() };
+        let err = || SigmaParseError {
+            input: s.to_string(),
+        };
         let (kind, value) = s.trim().split_once(':').unwrap_or(("abs", s.trim()));
         let v: f64 = value.trim().parse().map_err(|_| err())?;
         let spec = match kind.trim() {
@@ -140,7 +142,13 @@ pub fn perturbation_rng(seed: u64, k: u64) -> ChaCha8Rng {
 /// assert_eq!(a, b); // a pure function of (seed, k)
 /// assert_ne!(a.vertices, perturb(&tri, Point::new(3.0, 3.0), &u, 7, 43).vertices);
 /// ```
-pub fn perturb(vertices: &[Point], com: Point, uncertainty: &Uncertainty, seed: u64, k: u64) -> Perturbation {
+pub fn perturb(
+    vertices: &[Point],
+    com: Point,
+    uncertainty: &Uncertainty,
+    seed: u64,
+    k: u64,
+) -> Perturbation {
     let mut rng = perturbation_rng(seed, k);
     let mut draw = |sigma: f64| -> (Vector, f64) {
         let z = Vector::new(rng.sample(StandardNormal), rng.sample(StandardNormal));
@@ -193,7 +201,11 @@ mod tests {
 
     #[test]
     fn zero_sigma_leaves_the_shape_unchanged() {
-        let tri = [Point::new(0.0, 0.0), Point::new(1.0, 0.0), Point::new(0.0, 1.0)];
+        let tri = [
+            Point::new(0.0, 0.0),
+            Point::new(1.0, 0.0),
+            Point::new(0.0, 1.0),
+        ];
         let u = Uncertainty {
             sigma_vertex: 0.0,
             sigma_com: 0.0,
@@ -206,7 +218,9 @@ mod tests {
     /// The sampler's offsets have the configured mean and spread.
     #[test]
     fn offsets_have_the_configured_mean_and_spread() {
-        let nominal: Vec<Point> = (0..10).map(|i| Point::new(i as f64, (i * i) as f64)).collect();
+        let nominal: Vec<Point> = (0..10)
+            .map(|i| Point::new(i as f64, (i * i) as f64))
+            .collect();
         let u = Uncertainty {
             sigma_vertex: 2.0,
             sigma_com: 5.0,
@@ -240,7 +254,11 @@ mod tests {
 
     #[test]
     fn streams_of_one_seed_are_independent_draws() {
-        let tri = [Point::new(0.0, 0.0), Point::new(1.0, 0.0), Point::new(0.0, 1.0)];
+        let tri = [
+            Point::new(0.0, 0.0),
+            Point::new(1.0, 0.0),
+            Point::new(0.0, 1.0),
+        ];
         let u = Uncertainty {
             sigma_vertex: 1.0,
             sigma_com: 1.0,

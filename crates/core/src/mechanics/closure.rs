@@ -127,7 +127,13 @@ pub enum ClosureFailure {
 }
 
 /// Closes jaw 2 on `frame`'s part for the push `push` and checks each contact.
-pub fn close_jaw_two(frame: &EdgeFrame, part: &Part, push: &PushGeometry, friction: f64, tolerance: f64) -> JawTwoContact {
+pub fn close_jaw_two(
+    frame: &EdgeFrame,
+    part: &Part,
+    push: &PushGeometry,
+    friction: f64,
+    tolerance: f64,
+) -> JawTwoContact {
     let (lo, hi) = push.jaw_span;
     let xy = &frame.xy;
     let n = xy.len();
@@ -148,7 +154,8 @@ pub fn close_jaw_two(frame: &EdgeFrame, part: &Part, push: &PushGeometry, fricti
     let limit = top - tolerance;
     let cos_cone = 1.0 / (1.0 + friction * friction).sqrt();
     let (s1_lo, s1_hi) = push.contact_section;
-    let opposite = |x: f64| s1_lo <= x && x <= s1_hi;
+    // Inclusive with a tolerance: jaw 2's end straight above jaw 1's end is opposite.
+    let opposite = |x: f64| s1_lo - tolerance <= x && x <= s1_hi + tolerance;
     let mut checks = Vec::new();
     let mut on_edges: Vec<(usize, f64)> = Vec::new();
     for i in 0..n {
@@ -187,15 +194,22 @@ pub fn close_jaw_two(frame: &EdgeFrame, part: &Part, push: &PushGeometry, fricti
         if e1 == e2 && x2 > x1 {
             let along = -frame.normal_y[e1];
             checks.push(FeatureCheck {
-                feature: JawTwoFeature::Flush { edge: e1, lo: x1, hi: x2 },
+                feature: JawTwoFeature::Flush {
+                    edge: e1,
+                    lo: x1,
+                    hi: x2,
+                },
                 condition: 1,
                 cone_angle: along.clamp(-1.0, 1.0).acos(),
                 in_friction_cone: along >= cos_cone,
-                opposite_contact_section: x1.max(s1_lo) <= x2.min(s1_hi),
+                opposite_contact_section: x1.max(s1_lo) <= x2.min(s1_hi) + tolerance,
             });
         }
     }
-    JawTwoContact { height: top, checks }
+    JawTwoContact {
+        height: top,
+        checks,
+    }
 }
 
 impl JawTwoContact {

@@ -237,7 +237,11 @@ fn common_edge(part: &Part, features: &[Feature]) -> Option<usize> {
         .iter()
         .flatten()
         .copied()
-        .filter(|e| features[1..].iter().all(|f| edges_of(f).contains(&Some(*e))))
+        .filter(|e| {
+            features[1..]
+                .iter()
+                .all(|f| edges_of(f).contains(&Some(*e)))
+        })
         .collect();
     common.dedup();
     match common.as_slice() {
@@ -281,7 +285,10 @@ mod tests {
             direction: Vector::new(0.2f64.sin(), 0.2f64.cos()),
         };
         let c = first_contact(&square(), &a, 2.0, 1e-9).unwrap();
-        assert!(matches!(c.kind, ContactKind::JawEnd { edge: 0, .. }), "{c:?}");
+        assert!(
+            matches!(c.kind, ContactKind::JawEnd { edge: 0, .. }),
+            "{c:?}"
+        );
         assert!(c.point.y.abs() < 1e-12);
     }
 
@@ -303,7 +310,10 @@ mod tests {
             origin: Point::new(20.0, 0.0),
             direction: Vector::new(0.0, 1.0),
         };
-        assert_eq!(first_contact(&square(), &a, 2.0, 1e-9), Err(ContactFailure::Missed));
+        assert_eq!(
+            first_contact(&square(), &a, 2.0, 1e-9),
+            Err(ContactFailure::Missed)
+        );
     }
 
     #[test]

@@ -127,7 +127,7 @@ pub fn explain(part: &Part, approach: &Approach, params: &PushParams) -> Explana
         ConditionCheck {
             id: "Z1",
             name: "centre of mass on the interior side of the aligned edge",
-            passed: geometry.com_inside(params.tolerance),
+            passed: geometry.com_inside(),
             detail: format!("r = {:.3}", geometry.r),
         },
         ConditionCheck {
@@ -152,9 +152,15 @@ pub fn explain(part: &Part, approach: &Approach, params: &PushParams) -> Explana
             detail: if phi == 0.0 {
                 "flush at first contact: the push does not turn the part".to_string()
             } else if phi > 0.0 {
-                format!("d = {:.3} must be <= b2 = g + mu r = {:.3}", geometry.d, geometry.b2)
+                format!(
+                    "d = {:.3} must be <= b2 = g + mu r = {:.3}",
+                    geometry.d, geometry.b2
+                )
             } else {
-                format!("d = {:.3} must be >= b1 = g - mu r = {:.3}", geometry.d, geometry.b1)
+                format!(
+                    "d = {:.3} must be >= b1 = g - mu r = {:.3}",
+                    geometry.d, geometry.b1
+                )
             },
         },
         ConditionCheck {
@@ -166,7 +172,11 @@ pub fn explain(part: &Part, approach: &Approach, params: &PushParams) -> Explana
                 geometry.g,
                 geometry.contact_section.0,
                 geometry.contact_section.1,
-                if params.require_stable_flush { "" } else { " (not required)" }
+                if params.require_stable_flush {
+                    ""
+                } else {
+                    " (not required)"
+                }
             ),
         },
         ConditionCheck {
@@ -205,7 +215,8 @@ pub fn explain(part: &Part, approach: &Approach, params: &PushParams) -> Explana
         .iter()
         .map(|c| {
             let x = match c.feature {
-                super::closure::JawTwoFeature::Vertex { x, .. } | super::closure::JawTwoFeature::JawEnd { x, .. } => x,
+                super::closure::JawTwoFeature::Vertex { x, .. }
+                | super::closure::JawTwoFeature::JawEnd { x, .. } => x,
                 super::closure::JawTwoFeature::Flush { lo, hi, .. } => 0.5 * (lo + hi),
             };
             frame.to_world(x, jaw_two.height)
@@ -220,7 +231,10 @@ pub fn explain(part: &Part, approach: &Approach, params: &PushParams) -> Explana
         checks: jaw_two.checks,
         contact_points,
     });
-    debug_assert_eq!(explanation.outcome.verdict == Verdict::ForceClosure, explanation.push_failure.is_none() && jaw_two_ok(&explanation));
+    debug_assert_eq!(
+        explanation.outcome.verdict == Verdict::ForceClosure,
+        explanation.push_failure.is_none() && jaw_two_ok(&explanation)
+    );
     explanation
 }
 

@@ -21,7 +21,9 @@ use push::{PushFailure, PushGeometry, PushParams, push_geometry};
 
 /// The outcome of one (grasp, shape) evaluation: success or the first reason
 /// it failed. The numeric codes are stable (they are logged).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize,
+)]
 #[serde(rename_all = "snake_case")]
 #[repr(u8)]
 pub enum Verdict {
@@ -195,8 +197,20 @@ pub fn evaluate_shape(
                 origin: candidate.point,
                 direction: u,
             };
-            let (s0, lat0) = (candidate.point.coords.dot(&u), candidate.point.coords.dot(&l));
-            let contact = match first_contact_projected(part, &approach, s, lat, s0, lat0, params.half_width, params.tolerance) {
+            let (s0, lat0) = (
+                candidate.point.coords.dot(&u),
+                candidate.point.coords.dot(&l),
+            );
+            let contact = match first_contact_projected(
+                part,
+                &approach,
+                s,
+                lat,
+                s0,
+                lat0,
+                params.half_width,
+                params.tolerance,
+            ) {
                 Ok(c) => c,
                 Err(f) => {
                     out[index] = Outcome::failed(f.into());
@@ -206,7 +220,12 @@ pub fn evaluate_shape(
             match push_geometry(part, &contact, u, params) {
                 Ok(geometry) => match geometry.check(part, &contact, params) {
                     Ok(()) => pending.push((geometry.edge, index, geometry)),
-                    Err(f) => out[index] = Outcome { verdict: f.into(), aligned_edge: geometry.edge as u16 },
+                    Err(f) => {
+                        out[index] = Outcome {
+                            verdict: f.into(),
+                            aligned_edge: geometry.edge as u16,
+                        }
+                    }
                 },
                 Err(f) => out[index] = Outcome::failed(f.into()),
             }
@@ -217,11 +236,17 @@ pub fn evaluate_shape(
     for same_edge in pending.chunk_by(|a, b| a.0 == b.0) {
         let frame = EdgeFrame::new(part, same_edge[0].0);
         for (edge, index, geometry) in same_edge {
-            let verdict = match close_jaw_two(&frame, part, geometry, params.friction, params.tolerance).verdict(params.tolerance) {
-                Ok(_) => Verdict::ForceClosure,
-                Err(f) => f.into(),
+            let verdict =
+                match close_jaw_two(&frame, part, geometry, params.friction, params.tolerance)
+                    .verdict(params.tolerance)
+                {
+                    Ok(_) => Verdict::ForceClosure,
+                    Err(f) => f.into(),
+                };
+            out[*index] = Outcome {
+                verdict,
+                aligned_edge: *edge as u16,
             };
-            out[*index] = Outcome { verdict, aligned_edge: *edge as u16 };
         }
     }
 }
@@ -229,11 +254,24 @@ pub fn evaluate_shape(
 /// The reference evaluation: each candidate on its own, nothing shared.
 ///
 /// Same verdicts as [`evaluate_shape`] (property-tested); slower.
-pub fn evaluate_reference(candidates: &CandidateSet, part: &Part, params: &PushParams) -> Vec<Outcome> {
+pub fn evaluate_reference(
+    candidates: &CandidateSet,
+    part: &Part,
+    params: &PushParams,
+) -> Vec<Outcome> {
     candidates
         .grasps()
         .iter()
-        .map(|candidate| evaluate_one(part, &Approach { origin: candidate.point, direction: candidate.direction }, params))
+        .map(|candidate| {
+            evaluate_one(
+                part,
+                &Approach {
+                    origin: candidate.point,
+                    direction: candidate.direction,
+                },
+                params,
+            )
+        })
         .collect()
 }
 
@@ -249,12 +287,20 @@ pub fn evaluate_one(part: &Part, approach: &Approach, params: &PushParams) -> Ou
     };
     let aligned_edge = geometry.edge as u16;
     if let Err(f) = geometry.check(part, &contact, params) {
-        return Outcome { verdict: f.into(), aligned_edge };
+        return Outcome {
+            verdict: f.into(),
+            aligned_edge,
+        };
     }
     let frame = EdgeFrame::new(part, geometry.edge);
-    let verdict = match close_jaw_two(&frame, part, &geometry, params.friction, params.tolerance).verdict(params.tolerance) {
+    let verdict = match close_jaw_two(&frame, part, &geometry, params.friction, params.tolerance)
+        .verdict(params.tolerance)
+    {
         Ok(_) => Verdict::ForceClosure,
         Err(f) => f.into(),
     };
-    Outcome { verdict, aligned_edge }
+    Outcome {
+        verdict,
+        aligned_edge,
+    }
 }

@@ -49,7 +49,11 @@ impl Part {
                 let b = vertices[(i + 1) % n];
                 let d = b - a;
                 let length = d.norm();
-                let tangent = if length > 0.0 { d / length } else { Vector::zeros() };
+                let tangent = if length > 0.0 {
+                    d / length
+                } else {
+                    Vector::zeros()
+                };
                 EdgeData {
                     start: a,
                     tangent,

@@ -69,6 +69,9 @@ pub struct PushGeometry {
     pub pivot: Point,
     /// Edge length.
     pub edge_length: f64,
+    /// Margin by which each inequality must hold: a configuration on a
+    /// boundary (a measure-zero event) counts as a failure.
+    pub tolerance: f64,
 }
 
 /// Why a contact does not give a zero-slip push.
@@ -84,9 +87,19 @@ pub enum PushFailure {
     /// Z3: the part turns away from alignment.
     RotatesAway { edge: usize, d: f64, bound: f64 },
     /// Z2: the contact slips (outside the inverse friction cone).
-    Slips { edge: usize, d: f64, b1: f64, b2: f64 },
+    Slips {
+        edge: usize,
+        d: f64,
+        b1: f64,
+        b2: f64,
+    },
     /// Z4: once flush, the centre of mass foot is outside the contact section.
-    UnstableFlush { edge: usize, g: f64, lo: f64, hi: f64 },
+    UnstableFlush {
+        edge: usize,
+        g: f64,
+        lo: f64,
+        hi: f64,
+    },
     /// Z5: another edge is in the way of the rotating jaw.
     Obstructed { edge: usize, by_edge: usize },
 }
@@ -149,6 +162,7 @@ pub fn push_geometry(
         contact_section,
         pivot: p,
         edge_length: e.length,
+        tolerance: params.tolerance,
     })
 }
 
@@ -159,30 +173,38 @@ impl PushGeometry {
     }
 
     /// Z1: the centre of mass is on the interior side of the edge.
-    pub fn com_inside(&self, tolerance: f64) -> bool {
-        self.r > tolerance
+    pub fn com_inside(&self) -> bool {
+        self.r > self.tolerance
     }
 
     /// Z3: the rotation closes the gap between edge and jaw.
     pub fn rotates_towards_alignment(&self) -> bool {
-        let phi = self.contact_angle;
-        (phi > 0.0 && self.d > self.rotation_bound) || (phi < 0.0 && self.d < self.rotation_bound) || phi == 0.0
+        let (phi, tol) = (self.contact_angle, self.tolerance);
+        phi == 0.0
+            || (phi > 0.0 && self.d - self.rotation_bound > tol)
+            || (phi < 0.0 && self.rotation_bound - self.d > tol)
     }
 
     /// Z2: the contact sticks during the whole rotation.
     pub fn sticks(&self) -> bool {
-        let phi = self.contact_angle;
-        (phi > 0.0 && self.d <= self.b2) || (phi < 0.0 && self.d >= self.b1) || phi == 0.0
+        let (phi, tol) = (self.contact_angle, self.tolerance);
+        phi == 0.0 || (phi > 0.0 && self.b2 - self.d > tol) || (phi < 0.0 && self.d - self.b1 > tol)
     }
 
     /// Z4: the centre of mass foot lies over the final contact section.
     pub fn stable_flush(&self) -> bool {
-        self.contact_section.0 <= self.g && self.g <= self.contact_section.1
+        self.g - self.contact_section.0 > self.tolerance
+            && self.contact_section.1 - self.g > self.tolerance
     }
 
     /// Z5: the first edge (other than those at the pivot) that the turning jaw
     /// would hit, if any.
-    pub fn obstruction(&self, part: &Part, contact: &FirstContact, tolerance: f64) -> Option<usize> {
+    pub fn obstruction(
+        &self,
+        part: &Part,
+        contact: &FirstContact,
+        tolerance: f64,
+    ) -> Option<usize> {
         let phi = self.contact_angle;
         if phi == 0.0 {
             return None;
@@ -236,7 +258,7 @@ impl PushGeometry {
         params: &PushParams,
     ) -> Result<(), PushFailure> {
         let edge = self.edge;
-        if !self.com_inside(params.tolerance) {
+        if !self.com_inside() {
             return Err(PushFailure::CenterOfMassBehindEdge { edge, r: self.r });
         }
         if !self.rotates_towards_alignment() {
@@ -287,8 +309,14 @@ impl Sector {
         // Clip against the two half-planes, both linear along the segment.
         let side = |d: (f64, f64), v: (f64, f64)| d.0 * v.1 - d.1 * v.0;
         for (fp, fq) in [
-            (side(self.from, p) - self.margin, side(self.from, q) - self.margin),
-            (-side(self.to, p) - self.margin, -side(self.to, q) - self.margin),
+            (
+                side(self.from, p) - self.margin,
+                side(self.from, q) - self.margin,
+            ),
+            (
+                -side(self.to, p) - self.margin,
+                -side(self.to, q) - self.margin,
+            ),
         ] {
             if !clip_linear(fp, fq, &mut lo, &mut hi) {
                 return false;

@@ -1,0 +1,173 @@
+//! Property tests of invariants: the grouped fast path against the reference
+//! evaluation, the filter's guarantees, explanations, and thread independence.
+
+use proptest::prelude::*;
+use pushgrasp_core::geometry::{first_self_intersection, point_segment_distance};
+use pushgrasp_core::mechanics::{Outcome, Scratch, Verdict, evaluate_reference, evaluate_shape};
+use pushgrasp_core::{
+    Approach, ObjectModel, Part, PlanParams, Point, Polygon, PushParams, SigmaSpec, Uncertainty,
+    approach_angles, explain, filter_polygon, generate_candidates, perturb, plan,
+};
+
+/// A random star-shaped (hence simple) polygon of radius about 200.
+fn star_polygon() -> impl Strategy<Value = Polygon> {
+    prop::collection::vec((0.0..1.0f64, 0.35..1.0f64), 3..28).prop_filter_map(
+        "degenerate polygon",
+        |mut spokes| {
+            spokes.sort_by(|a, b| a.0.total_cmp(&b.0));
+            spokes.dedup_by(|a, b| (a.0 - b.0).abs() < 0.01);
+            let vertices: Vec<Point> = spokes
+                .iter()
+                .map(|&(t, r)| {
+                    let angle = t * std::f64::consts::TAU;
+                    Point::new(
+                        256.0 + 200.0 * r * angle.cos(),
+                        256.0 + 200.0 * r * angle.sin(),
+                    )
+                })
+                .collect();
+            Polygon::new(&vertices).ok()
+        },
+    )
+}
+
+fn push_params(polygon: &Polygon, width_fraction: f64, friction: f64) -> PushParams {
+    PushParams {
+        friction,
+        half_width: 0.5 * width_fraction * polygon.max_diameter(),
+        tolerance: 1e-9 * polygon.max_radius(),
+        require_stable_flush: true,
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 200, ..ProptestConfig::default() })]
+
+    /// Grouping by aligned edge and sharing projections changes no verdict.
+    #[test]
+    fn grouped_fast_path_matches_reference(
+        polygon in star_polygon(),
+        com_offset in (-30.0..30.0f64, -30.0..30.0f64),
+        width in 0.05..0.6f64,
+        friction in 0.2..1.5f64,
+        rho in 1.0..6.0f64,
+        sigma in 0.0..12.0f64,
+        seed in any::<u64>(),
+    ) {
+        let com = polygon.centroid() + pushgrasp_core::Vector::new(com_offset.0, com_offset.1);
+        let candidates = generate_candidates(&polygon, &polygon, rho, &approach_angles(5, 15f64.to_radians()));
+        let params = push_params(&polygon, width, friction);
+        let uncertainty = Uncertainty { sigma_vertex: sigma, sigma_com: 2.0 * sigma };
+        let mut scratch = Scratch::default();
+        for k in 0..4 {
+            let shape = perturb(polygon.vertices(), com, &uncertainty, seed, k);
+            let part = Part::new(shape.vertices, shape.center_of_mass);
+            let mut fast = vec![Outcome::failed(Verdict::InvalidShape); candidates.len()];
+            evaluate_shape(&candidates, &part, &params, &mut scratch, &mut fast);
+            let reference = evaluate_reference(&candidates, &part, &params);
+            prop_assert_eq!(fast, reference);
+        }
+    }
+
+    /// The explanation's verdict is the planner's verdict.
+    #[test]
+    fn explanations_agree_with_the_evaluation(
+        polygon in star_polygon(),
+        width in 0.05..0.6f64,
+        angle in -0.3..0.3f64,
+        pick in 0usize..1000,
+    ) {
+        let candidates = generate_candidates(&polygon, &polygon, 3.0, &[angle]);
+        prop_assume!(!candidates.is_empty());
+        let g = candidates.grasps()[pick % candidates.len()];
+        let part = Part::new(polygon.vertices().to_vec(), polygon.centroid());
+        let params = push_params(&polygon, width, 0.7);
+        let approach = Approach { origin: g.point, direction: g.direction };
+        let e = explain(&part, &approach, &params);
+        prop_assert_eq!(e.outcome, evaluate_reference(&candidates, &part, &params)[g.index]);
+    }
+
+    /// The filter keeps a simple polygon, and every removed vertex lies within
+    /// the tolerance of the result's boundary.
+    #[test]
+    fn filtered_polygons_are_simple_and_close(polygon in star_polygon(), d in 0.0..0.2f64) {
+        let filtered = filter_polygon(&polygon, d);
+        let out = filtered.polygon.vertices();
+        prop_assert!(out.len() >= 3 && out.len() <= polygon.len());
+        prop_assert!(first_self_intersection(out).is_none());
+        prop_assert!(filtered.polygon.area() > 0.0);
+        let slack = filtered.tolerance + 1e-6 * polygon.max_radius();
+        for (i, v) in polygon.vertices().iter().enumerate() {
+            if filtered.kept.contains(&i) {
+                continue;
+            }
+            let distance = (0..out.len())
+                .map(|j| point_segment_distance(*v, out[j], out[(j + 1) % out.len()]))
+                .fold(f64::INFINITY, f64::min);
+            prop_assert!(distance <= slack, "vertex {} at distance {} > {}", i, distance, slack);
+        }
+    }
+}
+
+#[test]
+fn fast_path_matches_reference_on_every_built_in_shape() {
+    for file in pushgrasp_shapes::all_builtins() {
+        let vertices: Vec<Point> = file
+            .vertices
+            .iter()
+            .map(|&[x, y]| Point::new(x, y))
+            .collect();
+        let params = PlanParams {
+            density: 6.0,
+            angle_count: 9,
+            ..PlanParams::default()
+        };
+        let com = file.center_of_mass.map(|[x, y]| Point::new(x, y));
+        let model = ObjectModel::build(&vertices, com, params).unwrap();
+        let mut scratch = Scratch::default();
+        for k in 0..25 {
+            let p = model.perturbation(k);
+            let part = Part::new(p.vertices.clone(), p.center_of_mass);
+            let fast = model.evaluate(&p, &mut scratch).outcomes;
+            assert_eq!(
+                fast,
+                evaluate_reference(&model.candidates, &part, &model.push),
+                "{} k={k}",
+                file.name
+            );
+        }
+    }
+}
+
+#[test]
+fn results_do_not_depend_on_the_thread_count() {
+    let file = pushgrasp_shapes::builtin("tabbed_bracket").unwrap();
+    let vertices: Vec<Point> = file
+        .vertices
+        .iter()
+        .map(|&[x, y]| Point::new(x, y))
+        .collect();
+    let params = PlanParams {
+        density: 5.0,
+        perturbations: 150,
+        vertex_sigma: SigmaSpec::RelativeStd(0.03),
+        ..PlanParams::default()
+    };
+    let model = ObjectModel::build(
+        &vertices,
+        file.center_of_mass.map(|[x, y]| Point::new(x, y)),
+        params,
+    )
+    .unwrap();
+    let run = |threads| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| plan(&model))
+    };
+    let one = run(1);
+    assert_eq!(one, run(2));
+    assert_eq!(one, run(3));
+    assert!(one.q_star > 0.0);
+}

@@ -1,0 +1,7 @@
+//! One module per subcommand.
+
+pub mod convergence;
+pub mod eval;
+pub mod plan;
+pub mod shapes;
+pub mod sweep;
