@@ -35,6 +35,8 @@ enum Command {
     Convergence(commands::convergence::ConvergenceArgs),
     /// List the built-in parts.
     Shapes(commands::shapes::ShapesArgs),
+    /// Planner throughput on the built-in parts (median of repeated runs).
+    Bench(commands::bench::BenchArgs),
 }
 
 fn main() {
@@ -45,6 +47,7 @@ fn main() {
         Command::Sweep(a) => commands::sweep::run(a),
         Command::Convergence(a) => commands::convergence::run(a),
         Command::Shapes(a) => commands::shapes::run(a),
+        Command::Bench(a) => commands::bench::run(a),
     };
     match result {
         Ok(()) => std::process::exit(exit::OK),
