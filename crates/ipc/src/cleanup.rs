@@ -14,6 +14,7 @@
 use std::ffi::OsStr;
 use std::fs;
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::{CallbackProgression, Node, NodeState, ipc};
@@ -129,8 +130,12 @@ pub fn cleanup_prefix(cfg: &IpcConfig) -> Result<CleanupReport> {
             });
         }
         for view in dead {
-            // A failure here is not fatal: the file sweep below removes what is left.
-            if view.try_remove_stale_resources().is_ok() {
+            // Blocking: iceoryx2 lets only one thread per process clean up at a time. A
+            // failure is not fatal: the file sweep below removes what is left.
+            if view
+                .blocking_remove_stale_resources(Duration::from_secs(1))
+                .is_ok()
+            {
                 report.dead_nodes_removed += 1;
             }
         }

@@ -94,7 +94,10 @@ impl FromStr for Prefix {
 
     /// Parses the full form `pg_<id>_`.
     fn from_str(s: &str) -> Result<Self> {
-        match s.strip_prefix(PREFIX_HEAD).and_then(|r| r.strip_suffix('_')) {
+        match s
+            .strip_prefix(PREFIX_HEAD)
+            .and_then(|r| r.strip_suffix('_'))
+        {
             Some(id) => Self::for_run(id),
             None => Err(IpcError::InvalidName {
                 what: "prefix",
@@ -323,7 +326,10 @@ impl IpcConfig {
     pub fn iceoryx_config(&self) -> Result<Config> {
         let mut cfg = Config::default();
         cfg.global.prefix = FileName::new(self.prefix.as_str().as_bytes()).map_err(|e| {
-            IpcError::InvalidConfig(format!("prefix {} rejected by iceoryx2: {e:?}", self.prefix))
+            IpcError::InvalidConfig(format!(
+                "prefix {} rejected by iceoryx2: {e:?}",
+                self.prefix
+            ))
         })?;
         if let Some(root) = &self.root {
             let mut bytes = root.as_os_str().as_bytes().to_vec();
@@ -331,7 +337,10 @@ impl IpcConfig {
                 bytes.push(b'/');
             }
             let path = iceoryx2::prelude::Path::new(&bytes).map_err(|e| {
-                IpcError::InvalidConfig(format!("root {} rejected by iceoryx2: {e:?}", root.display()))
+                IpcError::InvalidConfig(format!(
+                    "root {} rejected by iceoryx2: {e:?}",
+                    root.display()
+                ))
             })?;
             cfg.global.set_root_path(&path);
         }
@@ -364,7 +373,10 @@ impl IpcConfig {
             (env::PREFIX, self.prefix.to_string()),
             (env::WORKERS, self.workers.to_string()),
             (env::RESULTS_BUFFER, self.results_buffer.to_string()),
-            (env::BACKPRESSURE_MS, self.backpressure.as_millis().to_string()),
+            (
+                env::BACKPRESSURE_MS,
+                self.backpressure.as_millis().to_string(),
+            ),
             (env::MODEL_SLICE, self.model_slice.to_string()),
             (env::MAX_PAYLOAD, self.max_payload.to_string()),
         ];
@@ -428,6 +440,7 @@ pub(crate) fn shm_dir() -> &'static Path {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 
@@ -464,7 +477,10 @@ mod tests {
         let vars = cfg.to_env();
         assert!(vars.iter().any(|(k, v)| *k == env::WORKERS && v == "7"));
         let ic = cfg.iceoryx_config().unwrap();
-        assert_eq!(ic.global.prefix.as_bytes(), cfg.prefix().as_str().as_bytes());
+        assert_eq!(
+            ic.global.prefix.as_bytes(),
+            cfg.prefix().as_str().as_bytes()
+        );
         assert_eq!(ic.global.root_path().as_bytes(), b"/tmp/pgroot/");
         assert_eq!(ic.defaults.request_response.max_clients, 16);
         assert_eq!(default_root(), PathBuf::from("/tmp/iceoryx2/"));

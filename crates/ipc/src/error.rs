@@ -132,7 +132,11 @@ pub enum IpcError {
 }
 
 impl IpcError {
-    pub(crate) fn iox(op: &'static str, service: impl Into<String>, source: impl Into<Iox2Error>) -> Self {
+    pub(crate) fn iox(
+        op: &'static str,
+        service: impl Into<String>,
+        source: impl Into<Iox2Error>,
+    ) -> Self {
         Self::Iceoryx {
             op,
             service: service.into(),

@@ -2,7 +2,7 @@
 
 use std::time::{Duration, Instant};
 
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::{EventId, ServiceName, ipc};
 use iceoryx2::service::builder::event::{EventCreateError, EventOpenError, EventOpenOrCreateError};
@@ -143,7 +143,11 @@ pub struct Wakeup {
 }
 
 impl Wakeup {
-    pub(crate) fn new(factory: &PortFactory<ipc::Service>, node: &IpcNode, service: &'static str) -> Result<Self> {
+    pub(crate) fn new(
+        factory: &PortFactory<ipc::Service>,
+        node: &IpcNode,
+        service: &'static str,
+    ) -> Result<Self> {
         let listener = retry(
             node,
             PORT_RETRY,
@@ -177,16 +181,18 @@ impl Wakeup {
         Ok(d)
     }
 
-    /// Waits up to `timeout` for a notification, then consumes all pending ones.
+    /// Waits up to `timeout` for a notification, then consumes all pending ones. A signal
+    /// interrupting the wait returns early with nothing drained (check
+    /// [`termination_requested`](crate::termination_requested)).
     ///
     /// # Errors
     /// [`IpcError::Iceoryx`] if the listener fails.
     pub fn wait(&self, timeout: Duration) -> Result<Drained> {
         let mut d = Drained::default();
-        self.listener
-            .timed_wait(|a| record(&mut d, a), timeout)
-            .map_err(|e| IpcError::iox("wait on listener", self.service, e))?;
-        Ok(d)
+        match self.listener.timed_wait(|a| record(&mut d, a), timeout) {
+            Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(d),
+            Err(e) => Err(IpcError::iox("wait on listener", self.service, e)),
+        }
     }
 }
 
@@ -206,7 +212,11 @@ pub(crate) struct Bell {
 }
 
 impl Bell {
-    pub(crate) fn new(factory: &PortFactory<ipc::Service>, node: &IpcNode, service: &'static str) -> Result<Self> {
+    pub(crate) fn new(
+        factory: &PortFactory<ipc::Service>,
+        node: &IpcNode,
+        service: &'static str,
+    ) -> Result<Self> {
         let notifier = retry(
             node,
             PORT_RETRY,

@@ -138,6 +138,8 @@
 //! }
 //! ```
 
+#![warn(missing_docs)]
+
 mod cleanup;
 mod config;
 mod error;
@@ -156,7 +158,7 @@ pub use node::{
     list_peers, termination_requested,
 };
 pub use pubsub::{Publisher, Subscriber, Topic};
-pub use waitloop::{Attached, Exit, Fired, Flow, Wake, WaitLoop};
+pub use waitloop::{Attached, Exit, Fired, Flow, WaitLoop, Wake};
 pub use work::{ClientId, PendingWork, Reply, WORK_SERVICE, WorkClient, WorkRequest, WorkServer};
 
 impl IpcNode {

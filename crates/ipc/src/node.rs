@@ -251,6 +251,10 @@ impl IpcNode {
     /// Removes the resources of dead nodes of the prefix (never blocks). Run it on every tick
     /// of the main loop: until someone does, a crashed peer's ports stay registered (a server
     /// still lists the dead client, a client's pending request still looks connected).
+    ///
+    /// A dead node counts as `failed` (and is retried on the next call) when another process
+    /// is cleaning it up, or when another *thread of this process* is cleaning up any dead
+    /// node: iceoryx2 serialises cleanups per process, across all prefixes.
     pub fn cleanup_dead_nodes(&self) -> CleanupStats {
         let s = self.node.try_cleanup_dead_nodes();
         CleanupStats {
@@ -366,6 +370,7 @@ pub(crate) fn latch_termination() {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 
@@ -382,7 +387,10 @@ mod tests {
         ] {
             assert_eq!(r.node_name().parse::<Role>().unwrap(), r);
         }
-        assert_eq!("worker-07".parse::<Role>().unwrap(), Role::Custom("worker-07".into()));
+        assert_eq!(
+            "worker-07".parse::<Role>().unwrap(),
+            Role::Custom("worker-07".into())
+        );
         assert!("Worker".parse::<Role>().is_err());
         assert!(Role::custom("perturb").is_err());
         assert!(Role::custom("").is_err());
@@ -396,7 +404,10 @@ mod tests {
             pid: None,
             liveness,
         };
-        let peers = vec![p("worker-1", Liveness::Dead), p("worker-1", Liveness::Alive)];
+        let peers = vec![
+            p("worker-1", Liveness::Dead),
+            p("worker-1", Liveness::Alive),
+        ];
         assert_eq!(state_of(&peers, "worker-1"), PeerState::Alive);
         assert_eq!(state_of(&peers[..1], "worker-1"), PeerState::Dead);
         assert_eq!(state_of(&peers, "perturb"), PeerState::Absent);

@@ -2,7 +2,7 @@
 //! service of the same name that the publisher rings after every send.
 
 use std::cell::Cell;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use iceoryx2::port::publisher::{Publisher as IoxPublisher, PublisherCreateError};
 use iceoryx2::port::subscriber::{Subscriber as IoxSubscriber, SubscriberCreateError};
@@ -238,9 +238,11 @@ impl Publisher {
     ///
     /// # Errors
     /// * [`IpcError::PayloadTooLarge`] above the configured maximum;
-    /// * `results` only: [`IpcError::NoSubscriber`] if no subscriber was reached, and
-    ///   [`IpcError::Backpressure`] if a subscriber's buffer stayed full for the configured
-    ///   bound (the sample was not delivered to it; retry or report);
+    /// * `results` only: [`IpcError::Backpressure`] if a subscriber's buffer stayed full for
+    ///   the configured bound (the sample was not delivered to it; retry or report), and
+    ///   [`IpcError::NoSubscriber`] if no subscriber is registered, or none was reached
+    ///   within the bound (a registered subscriber that never receives, e.g. a dead one not
+    ///   yet cleaned up, is only reached once it connects its end).
     /// * [`IpcError::Iceoryx`] otherwise.
     pub fn send(&self, payload: &[u8]) -> Result<usize> {
         let name = self.topic.service_name();
@@ -251,27 +253,41 @@ impl Publisher {
                 max: self.max_payload,
             });
         }
+        let start = Instant::now();
+        let reached = loop {
+            let reached = self.send_once(payload)?;
+            if reached > 0 || !self.spec.no_loss {
+                break reached;
+            }
+            // Zero recipients on a no-loss topic. Either nobody subscribed, or a subscriber
+            // is registered but has not mapped its end of a new connection yet (iceoryx2
+            // skips such a receiver once its queue is full): ring it and retry within the
+            // bound.
+            if self.subscriber_count() == 0 || start.elapsed() >= self.backpressure {
+                return Err(IpcError::NoSubscriber { service: name });
+            }
+            self.bell.ring()?;
+            std::thread::sleep(Duration::from_micros(200));
+        };
+        self.subscribers_seen.set(self.subscriber_count());
+        self.bell.ring()?;
+        Ok(reached)
+    }
+
+    fn send_once(&self, payload: &[u8]) -> Result<usize> {
+        let name = self.topic.service_name();
         let sample = self
             .publisher
             .loan_slice_uninit(payload.len())
             .map_err(|e| IpcError::iox("loan sample", name, e))?;
-        let reached = match sample.write_from_slice(payload).send() {
-            Ok(n) => n,
-            Err(SendError::UnableToDeliver) => {
-                return Err(IpcError::Backpressure {
-                    service: name,
-                    waited: self.backpressure,
-                });
-            }
-            Err(e) => return Err(IpcError::iox("send sample", name, e)),
-        };
-        if self.spec.no_loss && reached == 0 {
-            return Err(IpcError::NoSubscriber { service: name });
+        match sample.write_from_slice(payload).send() {
+            Ok(n) => Ok(n),
+            Err(SendError::UnableToDeliver) => Err(IpcError::Backpressure {
+                service: name,
+                waited: self.backpressure,
+            }),
+            Err(e) => Err(IpcError::iox("send sample", name, e)),
         }
-        self.subscribers_seen
-            .set(self.factory.dynamic_config().number_of_subscribers());
-        self.bell.ring()?;
-        Ok(reached)
     }
 
     /// Updates connections, which delivers the history to subscribers that joined since the

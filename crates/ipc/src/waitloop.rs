@@ -55,7 +55,14 @@ pub struct Attached<'a, K> {
 impl<K: std::fmt::Debug> std::fmt::Debug for Attached<'_, K> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Attached")
-            .field("sources", &self.sources.iter().map(|s| (&s.0, s.1.service())).collect::<Vec<_>>())
+            .field(
+                "sources",
+                &self
+                    .sources
+                    .iter()
+                    .map(|s| (&s.0, s.1.service()))
+                    .collect::<Vec<_>>(),
+            )
             .field("tick", &self.tick.is_some())
             .finish()
     }

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::active_request::ActiveRequest;
 use iceoryx2::pending_response::PendingResponse;
-use iceoryx2::port::client::{Client, RequestSendError};
+use iceoryx2::port::client::Client;
 use iceoryx2::port::server::Server;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::port::{BackpressureAction, BackpressureInfo};
@@ -389,7 +389,7 @@ impl WorkClient {
         let req = self
             .client
             .loan_slice_uninit(payload.len())
-            .map_err(|e| IpcError::iox("loan request", WORK_SERVICE, RequestSendError::from(e)))?;
+            .map_err(|e| IpcError::iox("loan request", WORK_SERVICE, e))?;
         let pending = req
             .write_from_slice(payload)
             .send()
@@ -409,26 +409,27 @@ impl WorkClient {
     /// Sends a request and waits for its response, at most `timeout`.
     ///
     /// # Errors
-    /// As [`WorkClient::request`] and [`PendingWork::try_take`], plus [`IpcError::Timeout`].
+    /// As [`WorkClient::request`] and [`PendingWork::try_take`], plus [`IpcError::Timeout`]
+    /// (also returned early when termination was requested).
     /// A server that died is only noticed as [`IpcError::ServerGone`] after some process
     /// ran a dead-node cleanup; otherwise the timeout applies.
     pub fn call(&self, payload: &[u8], timeout: Duration) -> Result<Vec<u8>> {
         let pending = self.request(payload)?;
-        let deadline = Instant::now() + timeout;
+        let start = Instant::now();
         loop {
             if let Some(r) = pending.try_take()? {
                 return Ok(r);
             }
-            let now = Instant::now();
-            if now >= deadline {
+            let elapsed = start.elapsed();
+            if elapsed >= timeout || crate::node::termination_requested() {
                 return Err(IpcError::Timeout {
                     what: "work response",
-                    after: timeout,
+                    after: elapsed,
                 });
             }
             // Bounded slices, so a lost wake-up costs at most 100 ms.
             self.responses
-                .wait((deadline - now).min(Duration::from_millis(100)))?;
+                .wait((timeout - elapsed).min(Duration::from_millis(100)))?;
         }
     }
 
@@ -438,7 +439,8 @@ impl WorkClient {
     }
 }
 
-/// An outstanding request of a [`WorkClient`].
+/// An outstanding request of a [`WorkClient`]. Drop it once the response was taken: until
+/// then it counts against the client's limit of outstanding requests (2).
 #[derive(Debug)]
 pub struct PendingWork {
     pending: Pending,

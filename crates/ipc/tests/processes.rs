@@ -22,13 +22,16 @@ fn child_entry() {
     let Ok(role) = std::env::var(CHILD_ROLE) else {
         return;
     };
-    let cfg = IpcConfig::from_env().unwrap().expect("child needs the IPC config");
+    let cfg = IpcConfig::from_env()
+        .unwrap()
+        .expect("child needs the IPC config");
     match role.as_str() {
         "worker-hold" => worker_hold(&cfg),
         "perturb-hold" => perturb_hold(&cfg),
         "echo-server" => echo_server(&cfg),
         "results-publisher" => results_publisher(&cfg),
         "sigterm-loop" => sigterm_loop(&cfg),
+        "aggregate-hold" => aggregate_hold(&cfg),
         other => panic!("unknown child role {other}"),
     }
 }
@@ -128,6 +131,16 @@ fn results_publisher(cfg: &IpcConfig) {
     }
 }
 
+/// An aggregate stage that connects its results subscriber, then stops reading (the parent
+/// kills it).
+fn aggregate_hold(cfg: &IpcConfig) {
+    let node = IpcNode::new(cfg, Role::Aggregate).unwrap();
+    let sub = node.results_subscriber().unwrap();
+    assert!(sub.recv().unwrap().is_none());
+    say("ready");
+    std::thread::sleep(LIMIT);
+}
+
 /// A process whose main loop only waits; SIGTERM must end it cleanly.
 fn sigterm_loop(cfg: &IpcConfig) {
     let node = IpcNode::new(cfg, Role::custom("sigterm").unwrap()).unwrap();
@@ -138,7 +151,11 @@ fn sigterm_loop(cfg: &IpcConfig) {
     let exit = ws
         .run(Duration::from_secs(1), |_| {
             node.cleanup_dead_nodes();
-            Ok(if t0.elapsed() > LIMIT { Flow::Stop } else { Flow::Continue })
+            Ok(if t0.elapsed() > LIMIT {
+                Flow::Stop
+            } else {
+                Flow::Continue
+            })
         })
         .unwrap();
     assert_eq!(exit, Exit::Terminated);
@@ -165,14 +182,20 @@ fn sigkilled_worker_is_seen_leaving_and_cleaned_up() {
         assert_eq!(req.client(), child_id, "stable client id across processes");
         assert_eq!(req.payload(), b"give me work");
         assert!(server.connected_clients().contains(&child_id));
-        assert_eq!(watch.poll(&node).unwrap(), vec![PeerChange::Up(Role::Worker(1))]);
+        assert_eq!(
+            watch.poll(&node).unwrap(),
+            vec![PeerChange::Up(Role::Worker(1))]
+        );
 
         // SIGKILL while its request is leased out.
         child.kill();
         let killed = Instant::now();
         // (b) the node is Dead at once, before anybody cleaned up.
         assert_eq!(node.peer_state(&Role::Worker(1)).unwrap(), PeerState::Dead);
-        assert_eq!(watch.poll(&node).unwrap(), vec![PeerChange::Down(Role::Worker(1))]);
+        assert_eq!(
+            watch.poll(&node).unwrap(),
+            vec![PeerChange::Down(Role::Worker(1))]
+        );
         let leftovers_before = leftover_files(&dom.cfg).unwrap().len();
         // Nothing changes for the server until a dead-node cleanup runs.
         assert!(server.is_connected(child_id));
@@ -192,7 +215,10 @@ fn sigkilled_worker_is_seen_leaving_and_cleaned_up() {
         assert_eq!(cleaned, 1);
         assert!(!req.is_client_waiting());
         assert_eq!(server.respond(req, b"batch").unwrap(), Reply::ClientGone);
-        assert_eq!(node.peer_state(&Role::Worker(1)).unwrap(), PeerState::Absent);
+        assert_eq!(
+            node.peer_state(&Role::Worker(1)).unwrap(),
+            PeerState::Absent
+        );
     }
     // (c) nothing left.
     dom.finish();
@@ -207,13 +233,19 @@ fn sigkilled_perturb_is_noticed_by_a_worker_and_can_restart() {
         let mut watch = PeerWatch::new([Role::Perturb]);
         let mut child = ChildProc::spawn("perturb-hold", &dom.cfg, &[]);
         assert_eq!(child.line(LIMIT), "ready");
-        assert_eq!(watch.poll(&node).unwrap(), vec![PeerChange::Up(Role::Perturb)]);
+        assert_eq!(
+            watch.poll(&node).unwrap(),
+            vec![PeerChange::Up(Role::Perturb)]
+        );
         let pending = client.request(b"give me work").unwrap();
         assert_eq!(child.line(LIMIT), "holding");
 
         child.kill();
         let killed = Instant::now();
-        assert_eq!(watch.poll(&node).unwrap(), vec![PeerChange::Down(Role::Perturb)]);
+        assert_eq!(
+            watch.poll(&node).unwrap(),
+            vec![PeerChange::Down(Role::Perturb)]
+        );
         // The pending request still looks alive until somebody cleans up the dead node ...
         assert_eq!(pending.try_take().unwrap(), None);
         assert!(pending.is_server_holding());
@@ -224,7 +256,10 @@ fn sigkilled_perturb_is_noticed_by_a_worker_and_can_restart() {
         })
         .expect("server death not noticed");
         assert!(matches!(err, IpcError::ServerGone { .. }), "{err}");
-        eprintln!("[measure] SIGKILLed perturb: worker saw ServerGone after {:?}", killed.elapsed());
+        eprintln!(
+            "[measure] SIGKILLed perturb: worker saw ServerGone after {:?}",
+            killed.elapsed()
+        );
         // The cleanup also rang the response wake-up with "notifier dead".
         assert!(client.wakeup().drain().unwrap().peer_gone);
         drop(pending);
@@ -236,6 +271,62 @@ fn sigkilled_perturb_is_noticed_by_a_worker_and_can_restart() {
         echo.terminate();
         assert_eq!(echo.line(LIMIT), "terminated");
         assert!(echo.wait_exit(LIMIT).success());
+    }
+    dom.finish();
+}
+
+#[test]
+fn sigkilled_aggregate_makes_results_fail_in_bounded_time() {
+    let bound = Duration::from_millis(200);
+    let dom = Domain::new(
+        IpcConfig::unique()
+            .with_results_buffer(8)
+            .with_backpressure(bound),
+    );
+    {
+        let node = IpcNode::new(&dom.cfg, Role::Worker(0)).unwrap();
+        let results = node.results_publisher().unwrap();
+        let mut watch = PeerWatch::new([Role::Aggregate]);
+        let mut child = ChildProc::spawn("aggregate-hold", &dom.cfg, &[]);
+        assert_eq!(child.line(LIMIT), "ready");
+        assert_eq!(
+            watch.poll(&node).unwrap(),
+            vec![PeerChange::Up(Role::Aggregate)]
+        );
+        assert_eq!(results.send(b"r0").unwrap(), 1);
+        child.kill();
+        assert_eq!(
+            watch.poll(&node).unwrap(),
+            vec![PeerChange::Down(Role::Aggregate)]
+        );
+        // The dead subscriber's queue still takes samples until it is full, then the bounded
+        // backpressure fires: the worker is never blocked for longer than the bound.
+        let mut sent = 1;
+        let t0 = Instant::now();
+        let err = loop {
+            match results.send(b"r") {
+                Ok(_) => sent += 1,
+                Err(e) => break e,
+            }
+            assert!(sent <= 8, "buffer of 8 exceeded");
+        };
+        assert!(matches!(err, IpcError::Backpressure { .. }), "{err}");
+        eprintln!(
+            "[measure] SIGKILLed aggregate: {sent} results queued, then Backpressure after {:?}",
+            t0.elapsed()
+        );
+        // After the dead-node cleanup nobody is subscribed: fails at once.
+        // (A `try` cleanup can fail while another thread of this process, whatever its
+        // prefix, is cleaning up: iceoryx2 serialises cleanups per process. Retry like a tick.)
+        let cleaned = eventually(Duration::from_secs(5), TICK, || {
+            node.cleanup_dead_nodes();
+            (results.subscriber_count() == 0).then_some(())
+        });
+        assert!(cleaned.is_some(), "dead subscriber not cleaned up");
+        let t0 = Instant::now();
+        let res = results.send(b"r");
+        assert!(matches!(res, Err(IpcError::NoSubscriber { .. })), "{res:?}");
+        assert!(t0.elapsed() < bound);
     }
     dom.finish();
 }

@@ -74,10 +74,16 @@ fn model_late_join_gets_history_including_large_models() {
         let t0 = Instant::now();
         let sub = node.model_subscriber().unwrap();
         let got = recv_within(&sub, LIMIT).expect("history delivered to late subscriber");
-        eprintln!("[measure] model late join #{round}: 3 MB history after {:?}", t0.elapsed());
+        eprintln!(
+            "[measure] model late join #{round}: 3 MB history after {:?}",
+            t0.elapsed()
+        );
         assert_eq!(got.len(), model.len());
         assert!(got == *model);
-        assert!(sub.recv().unwrap().is_none(), "history holds only the newest model");
+        assert!(
+            sub.recv().unwrap().is_none(),
+            "history holds only the newest model"
+        );
     }
 
     stop_tx.send(()).unwrap();
@@ -97,9 +103,15 @@ fn history_reaches_a_late_subscriber_only_after_the_publisher_refreshes() {
         let sub = worker.model_subscriber().unwrap();
         // iceoryx2 has no background thread: nothing arrives until the publisher acts.
         assert_eq!(sub.recv().unwrap(), None);
-        assert!(p.join_wakeup().unwrap().drain().unwrap().any(), "join was announced");
+        assert!(
+            p.join_wakeup().unwrap().drain().unwrap().any(),
+            "join was announced"
+        );
         p.refresh().unwrap();
-        assert!(sub.wakeup().drain().unwrap().wakes > 0, "refresh rang the subscriber");
+        assert!(
+            sub.wakeup().drain().unwrap().wakes > 0,
+            "refresh rang the subscriber"
+        );
         assert_eq!(sub.recv().unwrap().as_deref(), Some(&b"model-v2"[..]));
         assert_eq!(sub.recv().unwrap(), None);
         // A model sent now reaches the subscriber directly.
@@ -137,7 +149,9 @@ fn work_round_trip_exposes_stable_client_ids() {
                     let mut response = req.client().to_string().into_bytes();
                     response.push(b':');
                     response.extend_from_slice(req.payload());
-                    seen.entry(req.client()).or_default().push(req.payload().to_vec());
+                    seen.entry(req.client())
+                        .or_default()
+                        .push(req.payload().to_vec());
                     assert_eq!(server.respond(req, &response).unwrap(), Reply::Delivered);
                 }
             }
@@ -189,14 +203,17 @@ fn work_errors_are_bounded_and_typed() {
         let worker = IpcNode::new(&dom.cfg, Role::Worker(0)).unwrap();
         let client = worker.work_client().unwrap();
         // Nobody serves yet.
-        assert!(matches!(client.request(b"hello"), Err(IpcError::NoServer { .. })));
+        assert!(matches!(
+            client.request(b"hello"),
+            Err(IpcError::NoServer { .. })
+        ));
 
         let perturb = IpcNode::new(&dom.cfg, Role::Perturb).unwrap();
         let server = perturb.work_server().unwrap();
-        assert!(matches!(
-            perturb.work_server(),
-            Err(IpcError::Iceoryx { .. })
-        ), "a second server is refused");
+        assert!(
+            matches!(perturb.work_server(), Err(IpcError::Iceoryx { .. })),
+            "a second server is refused"
+        );
 
         // The server drops the request without responding.
         let pending = client.request(b"one").unwrap();
@@ -205,25 +222,48 @@ fn work_errors_are_bounded_and_typed() {
         assert_eq!(req.client(), client.id());
         assert!(req.is_client_waiting());
         drop(req);
-        assert!(matches!(pending.try_take(), Err(IpcError::ServerGone { .. })));
+        assert!(matches!(
+            pending.try_take(),
+            Err(IpcError::ServerGone { .. })
+        ));
 
-        // The server holds the request: the client's wait is bounded.
-        let t0 = Instant::now();
-        let err = client.call(b"two", Duration::from_millis(300)).unwrap_err();
-        assert!(matches!(err, IpcError::Timeout { .. }), "{err}");
-        assert!(t0.elapsed() >= Duration::from_millis(300));
+        // The server holds a request; the client gives up: the server learns it.
+        let pending = client.request(b"two").unwrap();
         let held = server.receive().unwrap().unwrap();
-        // The client gave up (dropped its PendingWork inside `call`).
+        assert!(held.is_client_waiting());
+        drop(pending);
         assert!(!held.is_client_waiting());
         assert_eq!(server.respond(held, b"late").unwrap(), Reply::ClientGone);
+
+        // Nobody answers: the client's wait is bounded. A request withdrawn before the server
+        // picked it up never reaches the server (fire-and-forget is off).
+        let t0 = Instant::now();
+        let err = client
+            .call(b"three", Duration::from_millis(300))
+            .unwrap_err();
+        assert!(matches!(err, IpcError::Timeout { .. }), "{err}");
+        assert!(t0.elapsed() >= Duration::from_millis(300));
+        assert!(server.receive().unwrap().is_none());
 
         // Empty payloads and a normal exchange still work afterwards.
         let pending = client.request(b"").unwrap();
         let req = server.receive().unwrap().unwrap();
         assert!(req.payload().is_empty());
         assert_eq!(server.respond(req, b"").unwrap(), Reply::Delivered);
-        assert!(client.wakeup().wait(LIMIT).unwrap().wakes > 0, "targeted wake-up");
+        assert!(
+            client.wakeup().wait(LIMIT).unwrap().wakes > 0,
+            "targeted wake-up"
+        );
         assert_eq!(pending.try_take().unwrap(), Some(Vec::new()));
+        // A finished PendingWork still counts as an active request until dropped.
+        drop(pending);
+
+        // A batch far above the initial response capacity (the server's segment grows).
+        let big: Vec<u8> = (0..(2u32 << 20)).map(|i| (i % 253) as u8).collect();
+        let pending = client.request(b"big please").unwrap();
+        let req = server.receive().unwrap().unwrap();
+        assert_eq!(server.respond(req, &big).unwrap(), Reply::Delivered);
+        assert!(pending.try_take().unwrap() == Some(big));
 
         // Payload limit.
         let small = IpcConfig::new(dom.cfg.prefix().clone()).with_max_payload(8);
@@ -309,7 +349,10 @@ fn results_backpressure_is_bounded_when_the_subscriber_never_reads() {
         let aggregate = IpcNode::new(&dom.cfg, Role::Aggregate).unwrap();
         let worker = IpcNode::new(&dom.cfg, Role::Worker(0)).unwrap();
         let p = worker.results_publisher().unwrap();
-        assert!(matches!(p.send(b"nobody"), Err(IpcError::NoSubscriber { .. })));
+        assert!(matches!(
+            p.send(b"nobody"),
+            Err(IpcError::NoSubscriber { .. })
+        ));
 
         let sub = aggregate.results_subscriber().unwrap(); // never reads
         for i in 0..4u8 {
@@ -325,7 +368,10 @@ fn results_backpressure_is_bounded_when_the_subscriber_never_reads() {
         assert_eq!(all, vec![vec![0], vec![1], vec![2], vec![3]]);
         assert_eq!(p.send(b"again").unwrap(), 1);
         drop(sub);
-        assert!(matches!(p.send(b"gone"), Err(IpcError::NoSubscriber { .. })));
+        assert!(matches!(
+            p.send(b"gone"),
+            Err(IpcError::NoSubscriber { .. })
+        ));
     }
     dom.finish();
 }
@@ -337,7 +383,10 @@ fn control_state_is_seen_by_a_late_joiner() {
     let (published_tx, published_rx) = mpsc::channel();
     let mut stops = Vec::new();
     let mut handles = Vec::new();
-    for (role, state) in [(Role::Plan, &b"CANCEL run 7"[..]), (Role::Aggregate, &b"STOP"[..])] {
+    for (role, state) in [
+        (Role::Plan, &b"CANCEL run 7"[..]),
+        (Role::Aggregate, &b"STOP"[..]),
+    ] {
         let cfg = cfg.clone();
         let published_tx = published_tx.clone();
         let (stop_tx, stop_rx) = mpsc::channel();
@@ -397,12 +446,18 @@ fn wakeups_wake_a_waitset() {
         let quiet = wl
             .attach(&[(Src::Results, results.wakeup())], None)
             .unwrap();
-        assert_eq!(quiet.wait(Duration::from_millis(50)).unwrap(), Wake::Timeout);
+        assert_eq!(
+            quiet.wait(Duration::from_millis(50)).unwrap(),
+            Wake::Timeout
+        );
         drop(quiet);
 
         let ws = wl
             .attach(
-                &[(Src::Results, results.wakeup()), (Src::Control, control.wakeup())],
+                &[
+                    (Src::Results, results.wakeup()),
+                    (Src::Control, control.wakeup()),
+                ],
                 Some(TICK),
             )
             .unwrap();
@@ -476,10 +531,17 @@ fn custom_root_is_removed_entirely() {
         assert_eq!(s.recv().unwrap().as_deref(), Some(&b"x"[..]));
         assert!(root.join("services").is_dir());
         assert!(!leftover_files(&dom.cfg).unwrap().is_empty());
-        assert!(matches!(cleanup_prefix(&dom.cfg), Err(IpcError::PrefixInUse { .. })));
+        assert!(matches!(
+            cleanup_prefix(&dom.cfg),
+            Err(IpcError::PrefixInUse { .. })
+        ));
     }
     dom.finish();
-    assert!(!root.exists(), "custom root {} still exists", root.display());
+    assert!(
+        !root.exists(),
+        "custom root {} still exists",
+        root.display()
+    );
 }
 
 #[test]
@@ -488,18 +550,98 @@ fn peers_are_listed_by_role() {
     {
         let a = IpcNode::new(&dom.cfg, Role::Aggregate).unwrap();
         let mut watch = PeerWatch::new([Role::Perturb, Role::Aggregate]);
-        assert_eq!(watch.poll(&a).unwrap(), vec![PeerChange::Up(Role::Aggregate)]);
+        assert_eq!(
+            watch.poll(&a).unwrap(),
+            vec![PeerChange::Up(Role::Aggregate)]
+        );
         assert_eq!(a.peer_state(&Role::Perturb).unwrap(), PeerState::Absent);
         let p = IpcNode::new(&dom.cfg, Role::Perturb).unwrap();
         assert_eq!(a.peer_state(&Role::Perturb).unwrap(), PeerState::Alive);
         assert_eq!(watch.poll(&a).unwrap(), vec![PeerChange::Up(Role::Perturb)]);
         let peers = list_peers(&dom.cfg).unwrap();
         assert_eq!(peers.len(), 2);
-        assert!(peers.iter().all(|p| p.liveness == Liveness::Alive
-            && p.pid == Some(std::process::id() as i32)));
+        assert!(
+            peers
+                .iter()
+                .all(|p| p.liveness == Liveness::Alive && p.pid == Some(std::process::id() as i32))
+        );
         drop(p);
-        assert_eq!(watch.poll(&a).unwrap(), vec![PeerChange::Down(Role::Perturb)]);
+        assert_eq!(
+            watch.poll(&a).unwrap(),
+            vec![PeerChange::Down(Role::Perturb)]
+        );
         assert_eq!(a.peer_state(&Role::Perturb).unwrap(), PeerState::Absent);
     }
     dom.finish();
+}
+
+#[test]
+fn oversized_samples_are_refused_on_receive_and_skipped() {
+    let dom = Domain::new(IpcConfig::unique());
+    {
+        let strict = IpcConfig::new(dom.cfg.prefix().clone()).with_max_payload(8);
+        let worker = IpcNode::new(&dom.cfg, Role::Worker(0)).unwrap();
+        let aggregate = IpcNode::new(&strict, Role::Aggregate).unwrap();
+        let sub = aggregate.results_subscriber().unwrap();
+        let p = worker.results_publisher().unwrap();
+        p.send(&[1u8; 9]).unwrap();
+        p.send(&[2u8; 8]).unwrap();
+        assert!(matches!(
+            sub.recv(),
+            Err(IpcError::PayloadTooLarge { len: 9, max: 8, .. })
+        ));
+        assert_eq!(sub.recv().unwrap(), Some(vec![2u8; 8]));
+        assert!(matches!(
+            worker
+                .results_publisher()
+                .unwrap()
+                .send(&vec![0u8; (64 << 20) + 1]),
+            Err(IpcError::PayloadTooLarge { .. })
+        ));
+    }
+    dom.finish();
+}
+
+mod arbitrary {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+
+        #[test]
+        fn names_never_panic(
+            s in prop_oneof!["\\PC{0,40}", "pg_[a-z0-9_-]{0,10}_?", "(worker-)?[a-z0-9-]{0,12}"]
+        ) {
+            if let Ok(p) = s.parse::<Prefix>() {
+                prop_assert_eq!(p.to_string(), s.clone());
+            }
+            if let Ok(r) = s.parse::<Role>() {
+                prop_assert_eq!(r.to_string(), s);
+            }
+        }
+    }
+
+    #[test]
+    fn arbitrary_bytes_arrive_unchanged() {
+        let dom = Domain::new(IpcConfig::unique());
+        {
+            let a = IpcNode::new(&dom.cfg, Role::Aggregate).unwrap();
+            let w = IpcNode::new(&dom.cfg, Role::Worker(0)).unwrap();
+            let sub = a.results_subscriber().unwrap();
+            let p = w.results_publisher().unwrap();
+            let mut runner = proptest::test_runner::TestRunner::new(ProptestConfig::with_cases(64));
+            runner
+                .run(
+                    &proptest::collection::vec(any::<u8>(), 0..70_000),
+                    |bytes| {
+                        p.send(&bytes).unwrap();
+                        prop_assert_eq!(sub.recv().unwrap(), Some(bytes));
+                        Ok(())
+                    },
+                )
+                .unwrap();
+        }
+        dom.finish();
+    }
 }

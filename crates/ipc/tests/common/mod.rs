@@ -29,7 +29,10 @@ impl Domain {
     pub fn finish(self) {
         let report = cleanup_prefix(&self.cfg).expect("cleanup");
         let left = leftover_files(&self.cfg).expect("list leftovers");
-        assert!(left.is_empty(), "leftovers after cleanup: {left:#?} (report {report:?})");
+        assert!(
+            left.is_empty(),
+            "leftovers after cleanup: {left:#?} (report {report:?})"
+        );
     }
 }
 
@@ -40,7 +43,11 @@ impl Drop for Domain {
 }
 
 /// Polls `f` every `step` until it returns `Some`, for at most `limit`.
-pub fn eventually<T>(limit: Duration, step: Duration, mut f: impl FnMut() -> Option<T>) -> Option<T> {
+pub fn eventually<T>(
+    limit: Duration,
+    step: Duration,
+    mut f: impl FnMut() -> Option<T>,
+) -> Option<T> {
     let deadline = Instant::now() + limit;
     loop {
         if let Some(v) = f() {
@@ -78,8 +85,9 @@ impl ChildProc {
         std::thread::spawn(move || {
             for line in BufReader::new(stdout).lines() {
                 let Ok(line) = line else { break };
-                if let Some(msg) = line.strip_prefix(TAG)
-                    && tx.send(msg.to_owned()).is_err()
+                // libtest may print "test child_entry ... " in front of the first line.
+                if let Some(at) = line.find(TAG)
+                    && tx.send(line[at + TAG.len()..].to_owned()).is_err()
                 {
                     break;
                 }
@@ -116,7 +124,9 @@ impl ChildProc {
 
     /// Waits for the exit, at most `limit`.
     pub fn wait_exit(&mut self, limit: Duration) -> std::process::ExitStatus {
-        let status = eventually(limit, Duration::from_millis(20), || self.child.try_wait().ok().flatten());
+        let status = eventually(limit, Duration::from_millis(20), || {
+            self.child.try_wait().ok().flatten()
+        });
         status.unwrap_or_else(|| panic!("child did not exit within {limit:?}"))
     }
 }
