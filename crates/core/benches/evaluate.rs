@@ -8,13 +8,22 @@ use pushgrasp_core::{ObjectModel, PlanParams, Point};
 
 fn model(name: &str) -> ObjectModel {
     let file = pushgrasp_shapes::builtin(name).expect("built-in shape");
-    let vertices: Vec<Point> = file.vertices.iter().map(|&[x, y]| Point::new(x, y)).collect();
+    let vertices: Vec<Point> = file
+        .vertices
+        .iter()
+        .map(|&[x, y]| Point::new(x, y))
+        .collect();
     let params = PlanParams {
         density: 20.0,
         angle_count: 9,
         ..PlanParams::default()
     };
-    ObjectModel::build(&vertices, file.center_of_mass.map(|[x, y]| Point::new(x, y)), params).expect("valid model")
+    ObjectModel::build(
+        &vertices,
+        file.center_of_mass.map(|[x, y]| Point::new(x, y)),
+        params,
+    )
+    .expect("valid model")
 }
 
 fn evaluate_one_perturbation(c: &mut Criterion) {

@@ -18,10 +18,12 @@ use crate::polygon::Polygon;
 
 /// One candidate grasp `g_ij = (p_i, phi_j)`.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct CandidateGrasp {
     /// Position in the candidate set.
     pub index: usize,
     /// The nominal contact point on `S_0`.
+    #[cfg_attr(feature = "schema", schemars(with = "[f64; 2]"))]
     pub point: Point,
     /// The `S_0` edge holding `point`.
     pub edge: usize,
@@ -32,6 +34,7 @@ pub struct CandidateGrasp {
     /// Approach angle in radians, counter-clockwise from the inward normal.
     pub approach_angle: f64,
     /// Unit approach direction (jaw 1's motion), pointing into the part.
+    #[cfg_attr(feature = "schema", schemars(with = "[f64; 2]"))]
     pub direction: Vector,
 }
 
@@ -83,23 +86,22 @@ impl CandidateSet {
         self.occluded
     }
 
-    /// Builds a set from explicit grasps (for tests and single evaluations).
-    pub fn from_grasps(grasps: Vec<CandidateGrasp>) -> CandidateSet {
-        let mut grasps = grasps;
+    /// Rebuilds a set from its grasps (in index order) and its counts, as
+    /// [`generate_candidates`] made it. Grasp indices are renumbered `0..`.
+    pub fn from_parts(
+        mut grasps: Vec<CandidateGrasp>,
+        contact_points: usize,
+        occluded: usize,
+    ) -> CandidateSet {
         for (i, g) in grasps.iter_mut().enumerate() {
             g.index = i;
         }
         let groups = group_by_direction(&grasps);
-        let contact_points = grasps
-            .iter()
-            .map(|g| g.contact_index + 1)
-            .max()
-            .unwrap_or(0);
         CandidateSet {
             grasps,
             groups,
             contact_points,
-            occluded: 0,
+            occluded,
         }
     }
 }

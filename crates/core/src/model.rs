@@ -19,6 +19,7 @@ use crate::uncertainty::{SigmaSpec, Uncertainty};
 
 /// Gripper jaw width: absolute, or a fraction of the part's diameter `D_max`.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(tag = "kind", content = "value", rename_all = "snake_case")]
 pub enum GripperWidth {
     /// A fraction of `D_max` (the paper uses 0.25).
@@ -69,6 +70,7 @@ impl FromStr for GripperWidth {
 
 /// What to do with perturbed shapes that are not simple polygons.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum InvalidShapes {
     /// Evaluate them as they are (counted in the report).
@@ -80,6 +82,7 @@ pub enum InvalidShapes {
 
 /// Every planner parameter. [`PlanParams::default`] is the paper's section V setting.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct PlanParams {
     /// `d_I`: filtering distance `S_I -> S_0`, as a fraction of `R_max`.
     pub input_filter: f64,
@@ -314,12 +317,7 @@ impl ObjectModel {
             sigma_com: params.com_sigma.resolve(r_max),
         };
         let gripper_width = params.gripper_width.resolve(nominal.max_diameter());
-        let push = PushParams {
-            friction: params.friction,
-            half_width: 0.5 * gripper_width,
-            tolerance: 1e-9 * r_max,
-            require_stable_flush: params.require_stable_flush,
-        };
+        let push = push_params(&params, &nominal, gripper_width);
         Ok(ObjectModel {
             params,
             input,
@@ -332,6 +330,50 @@ impl ObjectModel {
             gripper_width,
             push,
         })
+    }
+}
+
+impl ObjectModel {
+    /// Reassembles a model that [`ObjectModel::build`] made elsewhere (for
+    /// example, received in an event): the polygons are validated again and
+    /// the mechanics parameters derived exactly as `build` derives them.
+    #[allow(clippy::too_many_arguments)]
+    pub fn from_parts(
+        params: PlanParams,
+        input: &[Point],
+        nominal: &[Point],
+        coarse: &[Point],
+        center_of_mass: Point,
+        candidates: CandidateSet,
+        uncertainty: Uncertainty,
+        gripper_width: f64,
+    ) -> Result<ObjectModel, ModelError> {
+        params.validate()?;
+        let (input, input_report) = Polygon::validate(input)?;
+        let nominal = Polygon::new(nominal)?;
+        let coarse = Polygon::new(coarse)?;
+        let push = push_params(&params, &nominal, gripper_width);
+        Ok(ObjectModel {
+            params,
+            input,
+            input_report,
+            nominal,
+            coarse,
+            center_of_mass,
+            candidates,
+            uncertainty,
+            gripper_width,
+            push,
+        })
+    }
+}
+
+fn push_params(params: &PlanParams, nominal: &Polygon, gripper_width: f64) -> PushParams {
+    PushParams {
+        friction: params.friction,
+        half_width: 0.5 * gripper_width,
+        tolerance: 1e-9 * nominal.max_radius(),
+        require_stable_flush: params.require_stable_flush,
     }
 }
 

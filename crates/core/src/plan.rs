@@ -12,6 +12,7 @@ use crate::uncertainty::{Perturbation, perturb};
 
 /// The evaluation of every candidate on one perturbed shape.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct ShapeEvaluation {
     /// Perturbation index `k`.
     pub k: u64,
@@ -73,6 +74,7 @@ impl ObjectModel {
 
 /// Counts of perturbed shapes by validity.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct ShapeCounts {
     pub simple: u64,
     pub self_intersecting: u64,
@@ -81,6 +83,7 @@ pub struct ShapeCounts {
 
 /// The paper's section V-B comparison with a planner that ignores uncertainty.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct NominalComparison {
     /// Candidates predicted to reach force closure on the nominal shape.
     pub force_closure: Vec<usize>,
@@ -94,6 +97,7 @@ pub struct NominalComparison {
 
 /// The result of a planning run.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct PlanReport {
     /// Perturbations folded into the result.
     pub perturbations: u64,

@@ -10,6 +10,7 @@ use crate::mechanics::Outcome;
 
 /// How perturbations are weighted in `Q`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Weighting {
     /// Plain Monte Carlo mean: each perturbation counts once. Unbiased for the
@@ -54,6 +55,7 @@ pub fn wilson_interval(p_hat: f64, n: f64) -> (f64, f64) {
 
 /// The quality of one grasp after `n` perturbations.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct GraspQuality {
     pub index: usize,
     /// Perturbations on which the grasp succeeded.
@@ -68,6 +70,7 @@ pub struct GraspQuality {
 
 /// `Q*(n)` and `g*(n)` for every prefix of the perturbations.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct Convergence {
     /// `q_star[n - 1]` is `Q*` after the first `n` perturbations.
     pub q_star: Vec<f64>,

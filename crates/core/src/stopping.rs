@@ -7,6 +7,7 @@ use crate::quality::QualityAccumulator;
 
 /// When to stop drawing perturbations.
 #[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(tag = "rule", rename_all = "snake_case")]
 pub enum StopRule {
     /// Always evaluate all `N` perturbations.

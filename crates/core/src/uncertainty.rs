@@ -24,6 +24,7 @@ use crate::geometry::{Point, Vector};
 /// a standard deviation relative to the radius it is [`SigmaSpec::RelativeStd`].
 /// The literal reading is the default (see `docs/algorithm.md`, A1).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(tag = "kind", content = "value", rename_all = "snake_case")]
 pub enum SigmaSpec {
     /// `sigma^2 = f * R_max`, in polygon units squared.
@@ -97,6 +98,7 @@ impl FromStr for SigmaSpec {
 
 /// Resolved standard deviations, in polygon units.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct Uncertainty {
     /// Per-axis standard deviation of each vertex.
     pub sigma_vertex: f64,
@@ -106,12 +108,15 @@ pub struct Uncertainty {
 
 /// One sampled shape `S_k`.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct Perturbation {
     /// The perturbation index `k`.
     pub index: u64,
     /// Perturbed vertices, in the nominal vertex order.
+    #[cfg_attr(feature = "schema", schemars(with = "Vec<[f64; 2]>"))]
     pub vertices: Vec<Point>,
     /// Perturbed centre of mass.
+    #[cfg_attr(feature = "schema", schemars(with = "[f64; 2]"))]
     pub center_of_mass: Point,
     /// Log of the joint Gaussian density of all offsets (for density weighting).
     pub log_density: f64,

@@ -76,6 +76,7 @@ impl EdgeFrame {
 
 /// One feature that jaw 2 touches.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum JawTwoFeature {
     /// A vertex of the part (necessarily convex: it is the top of the strip).
@@ -88,6 +89,7 @@ pub enum JawTwoFeature {
 
 /// The evaluation of one jaw-2 feature against the closure conditions.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct FeatureCheck {
     pub feature: JawTwoFeature,
     /// Condition 1 or 2 of the paper, as it applies to this feature.
@@ -118,6 +120,7 @@ pub struct JawTwoContact {
 
 /// Why jaw 2 does not complete force closure.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum ClosureFailure {
     /// Nothing of the part stands between the jaws (degenerate).

@@ -31,6 +31,7 @@ impl Approach {
 
 /// Which end of a jaw touches (the jaw spans lateral offsets `[-w/2, +w/2]`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum JawEnd {
     /// The end at lateral offset `-w/2`.
@@ -41,6 +42,7 @@ pub enum JawEnd {
 
 /// How jaw 1 touches the part first.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum ContactKind {
     /// A single vertex strictly touches the jaw face.
@@ -65,6 +67,7 @@ pub struct FirstContact {
 
 /// Why there is no usable first contact.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum ContactFailure {
     /// The jaw's strip does not meet the part.

@@ -24,6 +24,7 @@ use push::{PushFailure, PushGeometry, PushParams, push_geometry};
 #[derive(
     Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize,
 )]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 #[repr(u8)]
 pub enum Verdict {
@@ -145,6 +146,7 @@ pub const NO_EDGE: u16 = u16::MAX;
 
 /// The result of one (grasp, shape) evaluation, small enough to log for every pair.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct Outcome {
     pub verdict: Verdict,
     /// The edge jaw 1 ended flush on, or [`NO_EDGE`].

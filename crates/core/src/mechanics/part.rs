@@ -18,6 +18,7 @@ pub struct EdgeData {
 
 /// Whether a part outline can be evaluated as it is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum ShapeValidity {
     /// Simple and counter-clockwise.

@@ -76,6 +76,7 @@ pub struct PushGeometry {
 
 /// Why a contact does not give a zero-slip push.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum PushFailure {
     /// The centre of mass is on the push line: the part does not turn (degenerate).

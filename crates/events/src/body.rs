@@ -1,0 +1,375 @@
+//! The event bodies, one type per schema.
+
+use pushgrasp_core::mechanics::part::ShapeValidity;
+use pushgrasp_core::mechanics::{NO_EDGE, Outcome, Verdict};
+use pushgrasp_core::{
+    CandidateGrasp, CandidateSet, ModelError, Perturbation, PlanParams, PlanReport, Point,
+    Uncertainty,
+};
+use serde::{Deserialize, Serialize};
+
+/// Identity of a run, written first by every stage.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct RunInfo {
+    pub run_id: String,
+    pub pushgrasp_version: String,
+    /// Git commit of the build (`unknown` outside a checkout).
+    pub git_commit: String,
+    pub command_line: Vec<String>,
+    /// `in-process` or `multi-process`.
+    pub mode: String,
+    pub workers: u32,
+    pub seed: u64,
+    pub params: PlanParams,
+    /// Wall clock at start, nanoseconds since the Unix epoch.
+    pub started_unix_ns: u64,
+}
+
+/// The part to plan for, as given by the user.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ShapeInput {
+    pub name: String,
+    pub units: String,
+    pub vertices: Vec<[f64; 2]>,
+    pub center_of_mass: Option<[f64; 2]>,
+}
+
+/// A planning request: the contour stage's input.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PlanRequest {
+    pub shape: ShapeInput,
+    pub params: PlanParams,
+}
+
+/// The prepared object model: `S_I`, `S_0`, `S_C`, the candidates and every
+/// resolved parameter. Workers evaluate against it without recomputing anything.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ObjectModel {
+    /// A digest of the model's content; work items and results refer to it.
+    pub model_id: String,
+    pub shape_name: String,
+    pub units: String,
+    pub params: PlanParams,
+    pub input: Vec<[f64; 2]>,
+    pub nominal: Vec<[f64; 2]>,
+    pub coarse: Vec<[f64; 2]>,
+    pub center_of_mass: [f64; 2],
+    pub candidates: Vec<CandidateGrasp>,
+    pub contact_points: u64,
+    pub occluded: u64,
+    pub uncertainty: Uncertainty,
+    pub gripper_width: f64,
+}
+
+fn xy(p: &Point) -> [f64; 2] {
+    [p.x, p.y]
+}
+
+fn points(v: &[[f64; 2]]) -> Vec<Point> {
+    v.iter().map(|&[x, y]| Point::new(x, y)).collect()
+}
+
+impl ObjectModel {
+    /// The event for a model built by the planner.
+    pub fn from_model(
+        model: &pushgrasp_core::ObjectModel,
+        shape_name: &str,
+        units: &str,
+    ) -> ObjectModel {
+        let mut event = ObjectModel {
+            model_id: String::new(),
+            shape_name: shape_name.to_string(),
+            units: units.to_string(),
+            params: model.params.clone(),
+            input: model.input.vertices().iter().map(xy).collect(),
+            nominal: model.nominal.vertices().iter().map(xy).collect(),
+            coarse: model.coarse.vertices().iter().map(xy).collect(),
+            center_of_mass: xy(&model.center_of_mass),
+            candidates: model.candidates.grasps().to_vec(),
+            contact_points: model.candidates.contact_points() as u64,
+            occluded: model.candidates.occluded() as u64,
+            uncertainty: model.uncertainty,
+            gripper_width: model.gripper_width,
+        };
+        event.model_id = event.digest();
+        event
+    }
+
+    /// FNV-1a digest of the content (everything but the id itself).
+    pub fn digest(&self) -> String {
+        let mut bytes = Vec::new();
+        let content = ObjectModel {
+            model_id: String::new(),
+            ..self.clone()
+        };
+        if ciborium::into_writer(&content, &mut bytes).is_err() {
+            return "unhashable".to_string();
+        }
+        let mut hash: u64 = 0xcbf2_9ce4_8422_2325;
+        for b in bytes {
+            hash ^= u64::from(b);
+            hash = hash.wrapping_mul(0x0100_0000_01b3);
+        }
+        format!("{hash:016x}")
+    }
+
+    /// The planner's model, reassembled and validated.
+    pub fn to_model(&self) -> Result<pushgrasp_core::ObjectModel, ModelError> {
+        pushgrasp_core::ObjectModel::from_parts(
+            self.params.clone(),
+            &points(&self.input),
+            &points(&self.nominal),
+            &points(&self.coarse),
+            Point::new(self.center_of_mass[0], self.center_of_mass[1]),
+            CandidateSet::from_parts(
+                self.candidates.clone(),
+                self.contact_points as usize,
+                self.occluded as usize,
+            ),
+            self.uncertainty,
+            self.gripper_width,
+        )
+    }
+}
+
+/// A worker asks the perturb stage for work, reporting the leases it finished.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct WorkRequest {
+    pub worker: u32,
+    pub finished: Vec<u64>,
+}
+
+/// A lease of work: perturbations `k_start..k_end`, sampled by the perturb stage.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PerturbationBatch {
+    pub lease: u64,
+    /// 0 for the first issue, incremented on every requeue.
+    pub attempt: u32,
+    pub worker: u32,
+    pub model_id: String,
+    pub k_start: u64,
+    pub k_end: u64,
+    /// Candidate indices to evaluate; `None` means all.
+    pub grasps: Option<Vec<u32>>,
+    pub perturbations: Vec<Perturbation>,
+}
+
+/// The perturb stage has no work for a worker now (`done: false`) or ever again (`done: true`).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct WorkIdle {
+    pub worker: u32,
+    pub done: bool,
+}
+
+/// Every candidate's verdict on one perturbation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct EvalResult {
+    pub model_id: String,
+    pub lease: u64,
+    pub attempt: u32,
+    pub worker: u32,
+    pub k: u64,
+    pub validity: ShapeValidity,
+    pub log_density: f64,
+    /// Candidate indices evaluated (`None`: all, in order).
+    pub grasps: Option<Vec<u32>>,
+    /// Verdict code per evaluated candidate (0 = force closure; see `Verdict`).
+    pub verdicts: Vec<u8>,
+    /// Aligned edge per evaluated candidate (65535: none).
+    pub aligned_edges: Vec<u16>,
+    /// Evaluation time in nanoseconds (a measurement: not replayed).
+    pub eval_ns: u64,
+}
+
+impl EvalResult {
+    /// The outcomes carried, or `None` if a code is unknown.
+    pub fn outcomes(&self) -> Option<Vec<Outcome>> {
+        if self.verdicts.len() != self.aligned_edges.len() {
+            return None;
+        }
+        self.verdicts
+            .iter()
+            .zip(&self.aligned_edges)
+            .map(|(&v, &e)| {
+                Verdict::from_code(v).map(|verdict| Outcome {
+                    verdict,
+                    aligned_edge: e,
+                })
+            })
+            .collect()
+    }
+
+    /// Splits outcomes into the two wire arrays.
+    pub fn encode_outcomes(outcomes: &[Outcome]) -> (Vec<u8>, Vec<u16>) {
+        outcomes
+            .iter()
+            .map(|o| {
+                (
+                    o.verdict.code(),
+                    if o.aligned_edge == NO_EDGE {
+                        NO_EDGE
+                    } else {
+                        o.aligned_edge
+                    },
+                )
+            })
+            .unzip()
+    }
+}
+
+/// The aggregator's running view.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Progress {
+    /// Perturbations folded so far (in `k` order).
+    pub done: u64,
+    pub total: u64,
+    pub best: Option<u64>,
+    pub q_star: f64,
+    /// Evaluations per second since the first result (a measurement: not replayed).
+    pub evaluations_per_second: f64,
+}
+
+/// Why sampling stops.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum StopReason {
+    /// All `N` perturbations are folded.
+    Completed,
+    /// The stop rule fired.
+    RuleFired,
+    /// An operator or the plan process cancelled the run.
+    Cancelled,
+}
+
+/// Stop sampling: no perturbation at or after `perturbations` is needed.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Stop {
+    pub reason: StopReason,
+    pub perturbations: u64,
+}
+
+/// The final result of a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PlanResult {
+    pub model_id: String,
+    pub report: PlanReport,
+}
+
+/// A clock reading fed to a stage (lease timeouts); logged so replay is exact.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Tick {
+    pub now_ms: u64,
+}
+
+/// Why a lease was issued again.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum RequeueReason {
+    /// The worker holding it disappeared.
+    WorkerGone,
+    /// The worker held it longer than the lease timeout.
+    Timeout,
+}
+
+/// A lease returned to the queue.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct LeaseRequeued {
+    pub lease: u64,
+    pub worker: u32,
+    pub k_start: u64,
+    pub k_end: u64,
+    pub reason: RequeueReason,
+}
+
+macro_rules! events {
+    ($($variant:ident => $name:literal),* $(,)?) => {
+        /// Any event body.
+        #[derive(Debug, Clone, PartialEq)]
+        #[allow(clippy::large_enum_variant)]
+        pub enum Event {
+            $($variant($variant),)*
+        }
+
+        /// Every schema name, in a fixed order.
+        pub const EVENT_SCHEMAS: &[&str] = &[$($name),*];
+
+        impl Event {
+            /// The schema name of this body.
+            pub fn schema(&self) -> &'static str {
+                match self {
+                    $(Event::$variant(_) => $name,)*
+                }
+            }
+
+            pub(crate) fn with_body<R>(&self, f: impl FnOnce(&dyn erased::Body) -> R) -> R {
+                match self {
+                    $(Event::$variant(b) => f(b),)*
+                }
+            }
+
+            pub(crate) fn from_body(schema: &str, body: ciborium::Value) -> Result<Event, String> {
+                match schema {
+                    $($name => body.deserialized::<$variant>().map(Event::$variant).map_err(|e| e.to_string()),)*
+                    other => Err(format!("unknown schema {other}")),
+                }
+            }
+
+            pub(crate) fn json_schema(schema: &str, mut generator: schemars::SchemaGenerator) -> Option<schemars::Schema> {
+                match schema {
+                    $($name => Some(generator.root_schema_for::<crate::body::Envelope<$variant>>()),)*
+                    _ => None,
+                }
+            }
+        }
+    };
+}
+
+events!(
+    RunInfo => "pushgrasp.RunInfo",
+    PlanRequest => "pushgrasp.PlanRequest",
+    ObjectModel => "pushgrasp.ObjectModel",
+    WorkRequest => "pushgrasp.WorkRequest",
+    PerturbationBatch => "pushgrasp.PerturbationBatch",
+    WorkIdle => "pushgrasp.WorkIdle",
+    EvalResult => "pushgrasp.EvalResult",
+    Progress => "pushgrasp.Progress",
+    Stop => "pushgrasp.Stop",
+    PlanResult => "pushgrasp.PlanResult",
+    Tick => "pushgrasp.Tick",
+    LeaseRequeued => "pushgrasp.LeaseRequeued",
+);
+
+/// The message layout, for schema generation.
+#[derive(Serialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct Envelope<T> {
+    header: crate::Header,
+    body: T,
+}
+
+pub(crate) mod erased {
+    /// Object-safe serialisation for the encoder.
+    pub trait Body {
+        fn write_cbor(&self, header: &crate::Header, out: &mut Vec<u8>) -> Result<(), String>;
+    }
+
+    impl<T: serde::Serialize> Body for T {
+        fn write_cbor(&self, header: &crate::Header, out: &mut Vec<u8>) -> Result<(), String> {
+            ciborium::into_writer(&super::super::WireRef { header, body: self }, out)
+                .map_err(|e| e.to_string())
+        }
+    }
+}

@@ -1,0 +1,277 @@
+//! # pushgrasp-events
+//!
+//! Every message that crosses a pipeline boundary (a channel, shared memory,
+//! an MCAP log) is one [`Message`]: a [`Header`] and a typed body, encoded as
+//! CBOR. The bytes sent are exactly the bytes logged.
+//!
+//! * [`encode`] / [`decode`]: decoding is total. Oversized, truncated,
+//!   garbage or wrong-version bytes give a [`DecodeError`], never a panic.
+//! * [`schema_json`]: the JSON Schema of each event type. The committed files
+//!   in the repository's `schemas/` directory are these, byte for byte (a test
+//!   checks it), and [`embedded_schema`] returns them for MCAP files.
+//!
+//! ```
+//! use pushgrasp_events::{decode, encode, Event, Header, Stage, Tick};
+//! let header = Header::new("run-1", Stage::Perturb, 0, 7, "tick=1500");
+//! let bytes = encode(&header, &Event::Tick(Tick { now_ms: 1500 }));
+//! let message = decode(&bytes).unwrap();
+//! assert_eq!(message.header.schema, "pushgrasp.Tick");
+//! assert_eq!(message.event, Event::Tick(Tick { now_ms: 1500 }));
+//! assert!(decode(&bytes[..bytes.len() - 1]).is_err());
+//! ```
+
+mod body;
+
+pub use body::*;
+
+use serde::{Deserialize, Serialize};
+
+/// Version of every schema in this crate; bumped on any incompatible change.
+pub const SCHEMA_VERSION: u32 = 1;
+
+/// Largest message accepted by [`decode`].
+pub const MAX_MESSAGE_BYTES: usize = 64 << 20;
+
+/// Nesting limit for hostile CBOR.
+const RECURSION_LIMIT: usize = 64;
+
+/// The pipeline stage that produced a message.
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    PartialOrd,
+    Ord,
+    Serialize,
+    Deserialize,
+    schemars::JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum Stage {
+    /// The `plan` process (or the in-process runner) itself.
+    Plan,
+    Contour,
+    Perturb,
+    Worker,
+    Aggregate,
+}
+
+impl Stage {
+    /// The lower-case name used in file and channel names.
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Plan => "plan",
+            Stage::Contour => "contour",
+            Stage::Perturb => "perturb",
+            Stage::Worker => "worker",
+            Stage::Aggregate => "aggregate",
+        }
+    }
+
+    /// The stage named `name`.
+    pub fn from_name(name: &str) -> Option<Stage> {
+        [
+            Stage::Plan,
+            Stage::Contour,
+            Stage::Perturb,
+            Stage::Worker,
+            Stage::Aggregate,
+        ]
+        .into_iter()
+        .find(|s| s.name() == name)
+    }
+}
+
+/// The common header of every message.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Header {
+    /// Schema name of the body, e.g. `pushgrasp.EvalResult`.
+    pub schema: String,
+    /// Schema version ([`SCHEMA_VERSION`]).
+    pub version: u32,
+    /// The run this message belongs to.
+    pub run_id: String,
+    /// Producing stage and its instance number.
+    pub stage: Stage,
+    pub instance: u32,
+    /// Per (stage, instance) sequence number of produced messages.
+    pub sequence: u64,
+    /// What makes the message idempotent: receivers drop a second message
+    /// with the same schema and key (e.g. `k=17` for an evaluation result).
+    pub key: String,
+}
+
+impl Header {
+    /// A header; `schema` and `version` are filled in by [`encode`].
+    pub fn new(
+        run_id: &str,
+        stage: Stage,
+        instance: u32,
+        sequence: u64,
+        key: impl Into<String>,
+    ) -> Header {
+        Header {
+            schema: String::new(),
+            version: SCHEMA_VERSION,
+            run_id: run_id.to_string(),
+            stage,
+            instance,
+            sequence,
+            key: key.into(),
+        }
+    }
+}
+
+/// A decoded message.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Message {
+    pub header: Header,
+    pub event: Event,
+}
+
+/// Why bytes are not a message.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum DecodeError {
+    #[error("message of {len} bytes exceeds the limit of {max} bytes")]
+    TooLarge { len: usize, max: usize },
+    #[error("not a CBOR message envelope: {0}")]
+    Malformed(String),
+    #[error("unknown schema `{0}`")]
+    UnknownSchema(String),
+    #[error(
+        "schema {schema} version {found} is not supported (this build reads version {expected})"
+    )]
+    WrongVersion {
+        schema: String,
+        found: u32,
+        expected: u32,
+    },
+    #[error("body does not match schema {schema}: {detail}")]
+    Body { schema: String, detail: String },
+}
+
+#[derive(Serialize)]
+pub(crate) struct WireRef<'a, T> {
+    pub(crate) header: &'a Header,
+    pub(crate) body: &'a T,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct WireRaw {
+    header: Header,
+    body: ciborium::Value,
+}
+
+/// Encodes `event` with `header` (whose `schema` and `version` are set here).
+pub fn encode(header: &Header, event: &Event) -> Vec<u8> {
+    let header = Header {
+        schema: event.schema().to_string(),
+        version: SCHEMA_VERSION,
+        ..header.clone()
+    };
+    let mut out = Vec::new();
+    let result = event.with_body(|body| body.write_cbor(&header, &mut out));
+    // Writing to a Vec cannot fail and every body serialises (no maps with non-string keys).
+    debug_assert!(result.is_ok(), "{result:?}");
+    out
+}
+
+/// Decodes one message. Total: never panics, whatever the bytes.
+pub fn decode(bytes: &[u8]) -> Result<Message, DecodeError> {
+    if bytes.len() > MAX_MESSAGE_BYTES {
+        return Err(DecodeError::TooLarge {
+            len: bytes.len(),
+            max: MAX_MESSAGE_BYTES,
+        });
+    }
+    let raw: WireRaw = ciborium::de::from_reader_with_recursion_limit(bytes, RECURSION_LIMIT)
+        .map_err(|e| DecodeError::Malformed(e.to_string()))?;
+    let schema = raw.header.schema.clone();
+    if !EVENT_SCHEMAS.contains(&schema.as_str()) {
+        return Err(DecodeError::UnknownSchema(schema));
+    }
+    if raw.header.version != SCHEMA_VERSION {
+        return Err(DecodeError::WrongVersion {
+            schema,
+            found: raw.header.version,
+            expected: SCHEMA_VERSION,
+        });
+    }
+    let event = Event::from_body(&schema, raw.body)
+        .map_err(|detail| DecodeError::Body { schema, detail })?;
+    Ok(Message {
+        header: raw.header,
+        event,
+    })
+}
+
+/// Decodes CBOR bytes into a generic value (for `log cat` and schema checks).
+pub fn to_value(bytes: &[u8]) -> Result<ciborium::Value, DecodeError> {
+    if bytes.len() > MAX_MESSAGE_BYTES {
+        return Err(DecodeError::TooLarge {
+            len: bytes.len(),
+            max: MAX_MESSAGE_BYTES,
+        });
+    }
+    ciborium::de::from_reader_with_recursion_limit(bytes, RECURSION_LIMIT)
+        .map_err(|e| DecodeError::Malformed(e.to_string()))
+}
+
+/// The JSON Schema of event type `schema` (for the whole message: header and
+/// body), generated from the Rust types. `None` for an unknown name.
+pub fn schema_json(schema: &str) -> Option<String> {
+    let generator = schemars::generate::SchemaSettings::draft2020_12()
+        .with(|s| s.inline_subschemas = true)
+        .into_generator();
+    let mut value = Event::json_schema(schema, generator)?;
+    if let Some(object) = value.as_object_mut() {
+        object.insert("title".into(), schema.into());
+        object.insert(
+            "$id".into(),
+            format!("https://pushgrasp.invalid/schemas/{schema}.json").into(),
+        );
+        object.insert(
+            "description".into(),
+            format!("pushgrasp pipeline message `{schema}` (CBOR), version {SCHEMA_VERSION}: a header and the body").into(),
+        );
+    }
+    if let Some(header) = value.pointer_mut("/properties/header/properties/schema") {
+        *header = serde_json::json!({ "const": schema });
+    }
+    let mut text = serde_json::to_string_pretty(value.as_value()).unwrap_or_default();
+    text.push('\n');
+    Some(text)
+}
+
+macro_rules! embedded {
+    ($($name:literal),* $(,)?) => {
+        /// The committed schema file for `schema` (from `schemas/`), as embedded in MCAP files.
+        pub fn embedded_schema(schema: &str) -> Option<&'static str> {
+            match schema {
+                $($name => Some(include_str!(concat!("../../../schemas/", $name, ".json"))),)*
+                _ => None,
+            }
+        }
+    };
+}
+
+embedded!(
+    "pushgrasp.RunInfo",
+    "pushgrasp.PlanRequest",
+    "pushgrasp.ObjectModel",
+    "pushgrasp.WorkRequest",
+    "pushgrasp.PerturbationBatch",
+    "pushgrasp.WorkIdle",
+    "pushgrasp.EvalResult",
+    "pushgrasp.Progress",
+    "pushgrasp.Stop",
+    "pushgrasp.PlanResult",
+    "pushgrasp.Tick",
+    "pushgrasp.LeaseRequeued",
+);
