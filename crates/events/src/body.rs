@@ -294,6 +294,13 @@ pub struct LeaseRequeued {
     pub reason: RequeueReason,
 }
 
+/// The process wrapper saw a worker disappear (its node died or its client closed).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct WorkerLost {
+    pub worker: u32,
+}
+
 macro_rules! events {
     ($($variant:ident => $name:literal),* $(,)?) => {
         /// Any event body.
@@ -350,6 +357,7 @@ events!(
     PlanResult => "pushgrasp.PlanResult",
     Tick => "pushgrasp.Tick",
     LeaseRequeued => "pushgrasp.LeaseRequeued",
+    WorkerLost => "pushgrasp.WorkerLost",
 );
 
 /// The message layout, for schema generation.

@@ -274,4 +274,5 @@ embedded!(
     "pushgrasp.PlanResult",
     "pushgrasp.Tick",
     "pushgrasp.LeaseRequeued",
+    "pushgrasp.WorkerLost",
 );

@@ -106,6 +106,7 @@ fn samples() -> Vec<Event> {
             k_end: 8,
             reason: RequeueReason::WorkerGone,
         }),
+        Event::WorkerLost(WorkerLost { worker: 2 }),
     ]
 }
 
@@ -242,7 +243,7 @@ proptest! {
 
     #[test]
     fn mutated_real_messages_never_panic(
-        which in 0usize..12,
+        which in 0usize..13,
         flips in prop::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 1..6),
         cut in any::<prop::sample::Index>(),
         truncate in any::<bool>(),
