@@ -93,8 +93,16 @@ impl LogInfo {
             });
         }
         Self {
-            library: log.header.as_ref().map(|h| h.library.clone()).unwrap_or_default(),
-            profile: log.header.as_ref().map(|h| h.profile.clone()).unwrap_or_default(),
+            library: log
+                .header
+                .as_ref()
+                .map(|h| h.library.clone())
+                .unwrap_or_default(),
+            profile: log
+                .header
+                .as_ref()
+                .map(|h| h.profile.clone())
+                .unwrap_or_default(),
             run_info: log.run_info().cloned().unwrap_or_default(),
             other_metadata: log
                 .metadata

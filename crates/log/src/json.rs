@@ -1,24 +1,24 @@
 //! Generic CBOR → JSON conversion, for `pushgrasp log cat`.
 //!
-//! The conversion knows nothing of our event types. Its rules:
-//!
-//! | CBOR | JSON |
-//! |---|---|
-//! | integer within `i64`/`u64` | number |
-//! | integer beyond that (CBOR allows down to -2^64) | decimal string |
-//! | finite float | number |
-//! | NaN, +inf, -inf | `"NaN"`, `"Infinity"`, `"-Infinity"` |
-//! | byte string | base64 string (standard alphabet, padded) |
-//! | text, bool, null, array | the same |
-//! | map | object; text keys as is, integer keys as decimal strings, other keys as their compact JSON text; on duplicate keys the last wins |
-//! | tag `t` around `v` | `{"$tag": t, "$value": v}` |
+//! The rules are listed on [`cbor_to_json`].
 
 use serde_json::{Map, Number, Value as Json};
 
 use crate::error::{Error, Result};
 use crate::reader::LogMessage;
 
-/// Converts a CBOR value to JSON (see the [module rules](self)).
+/// Converts a CBOR value to JSON. It knows nothing of our event types; its rules:
+///
+/// | CBOR | JSON |
+/// |---|---|
+/// | integer within `i64`/`u64` | number |
+/// | integer beyond that (CBOR allows down to -2^64) | decimal string |
+/// | finite float | number |
+/// | NaN, +inf, -inf | `"NaN"`, `"Infinity"`, `"-Infinity"` |
+/// | byte string | base64 string (standard alphabet, padded) |
+/// | text, bool, null, array | the same |
+/// | map | object; text keys as is, integer keys as decimal strings, other keys converted by these rules and used as is if that gives a string (bytes: base64), else as compact JSON text (`false`, `[1,2]`); on duplicate keys the last wins |
+/// | tag `t` around `v` | `{"$tag": t, "$value": v}` |
 ///
 /// ```
 /// use ciborium::Value;
@@ -118,7 +118,9 @@ pub fn message_to_json(message: &LogMessage) -> Json {
     map.insert("publish_time".to_owned(), Json::from(message.publish_time));
     let decoded = match &*message.message_encoding {
         "cbor" => cbor_bytes_to_json(&message.data).map_err(|e| e.to_string()),
-        "json" => serde_json::from_slice::<Json>(&message.data).map_err(|e| format!("invalid JSON: {e}")),
+        "json" => {
+            serde_json::from_slice::<Json>(&message.data).map_err(|e| format!("invalid JSON: {e}"))
+        }
         other => Err(format!("message encoding {other:?} is shown as base64")),
     };
     match decoded {
@@ -174,8 +176,7 @@ fn map_key(key: &ciborium::Value) -> String {
 /// assert_eq!(pushgrasp_log::base64(b"foob"), "Zm9vYg==");
 /// ```
 pub fn base64(bytes: &[u8]) -> String {
-    const ALPHABET: &[u8; 64] =
-        b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    const ALPHABET: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
     let mut out = String::with_capacity(bytes.len().div_ceil(3) * 4);
     for group in bytes.chunks(3) {
         let b0 = group[0];
@@ -192,6 +193,7 @@ pub fn base64(bytes: &[u8]) -> String {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
     use ciborium::Value as C;
@@ -271,10 +273,7 @@ mod tests {
     fn round_trip_through_ciborium() {
         let v = C::Map(vec![
             (C::Text("k".into()), C::Integer(12.into())),
-            (
-                C::Text("success".into()),
-                C::Bytes(vec![0b1010_0000, 0x0f]),
-            ),
+            (C::Text("success".into()), C::Bytes(vec![0b1010_0000, 0x0f])),
             (
                 C::Text("contacts".into()),
                 C::Array(vec![C::Float(0.25), C::Float(-1.0)]),
@@ -291,7 +290,9 @@ mod tests {
     #[test]
     fn bad_cbor_is_an_error_not_a_panic() {
         assert!(cbor_bytes_to_json(&[]).is_err());
-        assert!(cbor_bytes_to_json(&[0x5b, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff]).is_err());
+        assert!(
+            cbor_bytes_to_json(&[0x5b, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff]).is_err()
+        );
         assert!(cbor_bytes_to_json(&[0x01, 0x02]).is_err()); // trailing byte
         // 10 000 nested arrays: over the recursion limit.
         assert!(cbor_bytes_to_json(&vec![0x81; 10_000]).is_err());

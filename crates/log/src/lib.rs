@@ -71,6 +71,6 @@ pub use reader::{
 pub use recover::{RECOVERY_METADATA, RecoveryReport, recover};
 pub use run::{RunFile, RunFileLog, RunListing, RunLog, RunMessage, list_run, read_run};
 pub use writer::{
-    ChannelId, Compression, LogWriter, MessageEncoding, RUN_INFO, SCHEMA_ENCODING, SchemaId,
-    Stamp, WriteSummary, WriterOptions, default_library, now_ns,
+    ChannelId, Compression, LogWriter, MessageEncoding, RUN_INFO, SCHEMA_ENCODING, SchemaId, Stamp,
+    WriteSummary, WriterOptions, default_library, now_ns,
 };

@@ -170,7 +170,11 @@ pub(crate) fn validate_run_id(run_id: &str) -> Result<()> {
         .bytes()
         .all(|b| b.is_ascii_alphanumeric() || b"-_.+:".contains(&b))
     {
-        return Err(invalid(WHAT, run_id, "allowed characters: A-Z a-z 0-9 - _ . + :"));
+        return Err(invalid(
+            WHAT,
+            run_id,
+            "allowed characters: A-Z a-z 0-9 - _ . + :",
+        ));
     }
     Ok(())
 }
@@ -197,7 +201,11 @@ pub(crate) fn validate_instance(instance: &str) -> Result<()> {
         .bytes()
         .all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_')
     {
-        return Err(invalid(WHAT, instance, "allowed characters: A-Z a-z 0-9 - _"));
+        return Err(invalid(
+            WHAT,
+            instance,
+            "allowed characters: A-Z a-z 0-9 - _",
+        ));
     }
     Ok(())
 }
@@ -217,7 +225,11 @@ pub(crate) fn validate_stream(stream: &str) -> Result<()> {
             .bytes()
             .all(|b| b.is_ascii_alphanumeric() || b"-_.".contains(&b))
         {
-            return Err(invalid(WHAT, stream, "allowed characters: A-Z a-z 0-9 - _ . /"));
+            return Err(invalid(
+                WHAT,
+                stream,
+                "allowed characters: A-Z a-z 0-9 - _ . /",
+            ));
         }
     }
     Ok(())
@@ -247,7 +259,11 @@ mod tests {
 
     #[test]
     fn file_names_round_trip() {
-        for (stage, instance) in [("contour", None), ("worker", Some("12")), ("w", Some("a-b"))] {
+        for (stage, instance) in [
+            ("contour", None),
+            ("worker", Some("12")),
+            ("w", Some("a-b")),
+        ] {
             let name = stage_file_name(stage, instance);
             let parsed = parse_stage_file_name(&name);
             assert_eq!(

@@ -469,10 +469,7 @@ fn frame(bytes: &[u8], pos: usize, limit: usize) -> std::result::Result<Framed<'
 }
 
 /// Decompresses and CRC-checks one chunk record (prefix included) and returns its records.
-fn decode_chunk(
-    record: &[u8],
-    limit: usize,
-) -> std::result::Result<Vec<Record<'static>>, String> {
+fn decode_chunk(record: &[u8], limit: usize) -> std::result::Result<Vec<Record<'static>>, String> {
     guarded(|| decode_chunk_inner(record, limit))?.map_err(|e| e.to_string())
 }
 
@@ -803,8 +800,7 @@ impl<'a> State<'a> {
                         self.stop(
                             pos,
                             ProblemKind::OpenChunk,
-                            "a chunk the writer never closed (no flush before it stopped)"
-                                .into(),
+                            "a chunk the writer never closed (no flush before it stopped)".into(),
                         );
                     } else {
                         self.stop(
@@ -854,7 +850,11 @@ impl<'a> State<'a> {
                                     profile: h.profile,
                                 });
                             } else {
-                                self.problem(f.start, ProblemKind::BadRecord, "second header".into());
+                                self.problem(
+                                    f.start,
+                                    ProblemKind::BadRecord,
+                                    "second header".into(),
+                                );
                             }
                         }
                         Ok(Record::Metadata(m)) => self.metadata.push(MetadataRecord {
@@ -984,7 +984,10 @@ impl<'a> State<'a> {
             self.problem(
                 self.bytes.len(),
                 ProblemKind::CountMismatch,
-                format!("summary counts {} messages, read {read}", stats.message_count),
+                format!(
+                    "summary counts {} messages, read {read}",
+                    stats.message_count
+                ),
             );
         } else if stats.channel_message_counts != self.per_channel
             && !(stats.channel_message_counts.is_empty() && read == 0)
@@ -1000,7 +1003,10 @@ impl<'a> State<'a> {
             self.problem(
                 self.bytes.len(),
                 ProblemKind::CountMismatch,
-                format!("summary counts {} chunks, found {chunks}", stats.chunk_count),
+                format!(
+                    "summary counts {} chunks, found {chunks}",
+                    stats.chunk_count
+                ),
             );
         }
     }

@@ -148,7 +148,7 @@ fn write_recovered(
         Some(h) => (h.library.clone(), h.profile.clone()),
         None => (default_library(), String::new()),
     };
-    let mut w = mcap_options(Compression::Zstd, 256 * 1024, library, profile)
+    let mut w = mcap_options(Compression::Zstd, 0, 256 * 1024, library, profile)
         .create(BufWriter::new(file))?;
     for m in &log.metadata {
         w.write_metadata(&Metadata {

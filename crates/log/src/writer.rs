@@ -66,6 +66,9 @@ impl MessageEncoding {
 pub struct WriterOptions {
     /// Chunk compression (default zstd; always with `compression_threads(0)`).
     pub compression: Compression,
+    /// Compression level; 0 (the default) is the codec's default (zstd 3). zstd level 1 is
+    /// markedly cheaper per message for a little less compression.
+    pub compression_level: u32,
     /// Target uncompressed chunk size in bytes (default 256 KiB). A chunk closes when a
     /// message is written after the chunk has passed this size, or on a flush.
     pub chunk_size: u64,
@@ -86,6 +89,7 @@ impl Default for WriterOptions {
     fn default() -> Self {
         Self {
             compression: Compression::Zstd,
+            compression_level: 0,
             chunk_size: 256 * 1024,
             flush_interval: Duration::from_secs(1),
             sync_interval: Some(Duration::from_secs(1)),
@@ -106,6 +110,7 @@ pub fn default_library() -> String {
 
 pub(crate) fn mcap_options(
     compression: Compression,
+    compression_level: u32,
     chunk_size: u64,
     library: String,
     profile: String,
@@ -120,6 +125,7 @@ pub(crate) fn mcap_options(
         // The default is one zstd worker per physical CPU: on our 2-core machines that halves
         // throughput on compressible data and competes with the pipeline.
         .compression_threads(0)
+        .compression_level(compression_level)
         .chunk_size(Some(chunk_size.max(1)))
         .library(library)
         .profile(profile)
@@ -224,7 +230,8 @@ pub struct LogWriter {
     last_log_time: u64,
     last_flush: Instant,
     last_sync: Instant,
-    pending_messages: u64,
+    /// Messages or metadata written since the last flush.
+    dirty: bool,
     messages: u64,
 }
 
@@ -249,7 +256,12 @@ impl LogWriter {
     ) -> Result<Self> {
         let run_dir = log.run_dir_in(dir);
         std::fs::create_dir_all(&run_dir).map_err(io_err(&run_dir))?;
-        Self::create_at(run_dir.join(log.file_name()), log.stage(), run_info, options)
+        Self::create_at(
+            run_dir.join(log.file_name()),
+            log.stage(),
+            run_info,
+            options,
+        )
     }
 
     /// Creates a log at an explicit `path` for `stage` (topics `/<stage>/<stream>`). The
@@ -274,6 +286,7 @@ impl LogWriter {
         let library = options.library.clone().unwrap_or_else(default_library);
         let mut inner = mcap_options(
             options.compression,
+            options.compression_level,
             options.chunk_size,
             library,
             options.profile.clone(),
@@ -299,7 +312,7 @@ impl LogWriter {
             last_log_time: 0,
             last_flush: now,
             last_sync: now,
-            pending_messages: 0,
+            dirty: false,
             messages: 0,
         })
     }
@@ -423,7 +436,7 @@ impl LogWriter {
             state.next_sequence = state.next_sequence.wrapping_add(1).max(1);
         }
         self.last_log_time = log_time;
-        self.pending_messages += 1;
+        self.dirty = true;
         self.messages += 1;
         self.maybe_flush()?;
         Ok(stamp)
@@ -435,29 +448,31 @@ impl LogWriter {
             name: name.to_owned(),
             metadata: map.clone(),
         })?;
+        self.dirty = true;
         Ok(())
     }
 
-    /// Flushes if messages are pending and [`flush_interval`](WriterOptions::flush_interval)
+    /// Flushes if messages (or metadata) are pending and [`flush_interval`](WriterOptions::flush_interval)
     /// has passed since the last flush. Cheap; call it often (e.g. on every loop wake-up).
     /// Returns whether it flushed.
     pub fn maybe_flush(&mut self) -> Result<bool> {
-        if self.pending_messages > 0 && self.last_flush.elapsed() >= self.options.flush_interval {
+        if self.dirty && self.last_flush.elapsed() >= self.options.flush_interval {
             self.flush()?;
             return Ok(true);
         }
         Ok(false)
     }
 
-    /// Closes the open chunk (if it holds messages) and flushes it to the file, then
+    /// Closes the open chunk and flushes it (and any metadata written since) to the file, then
     /// `sync_data()`s if the sync interval has passed. Call it at the end of every batch.
     pub fn flush(&mut self) -> Result<()> {
-        if self.pending_messages == 0 {
-            // Nothing to make durable; avoids chunks holding only schema/channel records.
+        if !self.dirty {
+            // Nothing to make durable. (Schema and channel records alone stay in the open
+            // chunk until its first message: no chunks without messages.)
             return Ok(());
         }
         self.inner()?.flush()?;
-        self.pending_messages = 0;
+        self.dirty = false;
         self.last_flush = Instant::now();
         if let (Some(file), Some(interval)) = (&self.sync_file, self.options.sync_interval)
             && self.last_sync.elapsed() >= interval
@@ -472,13 +487,10 @@ impl LogWriter {
     pub fn finish(mut self) -> Result<WriteSummary> {
         let mut inner = self.inner.take().ok_or(Error::WriterClosed)?;
         let summary = inner.finish()?;
-        let file = inner
-            .into_inner()
-            .into_inner()
-            .map_err(|e| Error::Io {
-                path: self.path.clone(),
-                source: e.into_error(),
-            })?;
+        let file = inner.into_inner().into_inner().map_err(|e| Error::Io {
+            path: self.path.clone(),
+            source: e.into_error(),
+        })?;
         if self.options.sync_interval.is_some() {
             file.sync_all().map_err(io_err(&self.path))?;
         }

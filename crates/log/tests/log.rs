@@ -40,8 +40,16 @@ fn round_trip_preserves_everything() {
     let log = read(&path).unwrap();
     assert_eq!(log.status, ReadStatus::Complete);
     let header = log.header.as_ref().unwrap();
-    assert!(header.library.starts_with("pushgrasp-log/"), "{}", header.library);
-    assert!(header.library.contains("mcap-rust/0.26"), "{}", header.library);
+    assert!(
+        header.library.starts_with("pushgrasp-log/"),
+        "{}",
+        header.library
+    );
+    assert!(
+        header.library.contains("mcap-rust/0.26"),
+        "{}",
+        header.library
+    );
     assert_eq!(header.profile, "");
 
     // run_info first, byte-exact; the later metadata record after it.
@@ -54,9 +62,17 @@ fn round_trip_preserves_everything() {
     let names: Vec<_> = log.schemas.iter().map(|s| s.name.as_str()).collect();
     assert_eq!(
         names,
-        ["pushgrasp.EvalResult", "pushgrasp.ObjectModel", "foxglove.SceneUpdate"]
+        [
+            "pushgrasp.EvalResult",
+            "pushgrasp.ObjectModel",
+            "foxglove.SceneUpdate"
+        ]
     );
-    for (s, bytes) in log.schemas.iter().zip([RESULT_SCHEMA, MODEL_SCHEMA, VIZ_SCHEMA]) {
+    for (s, bytes) in log
+        .schemas
+        .iter()
+        .zip([RESULT_SCHEMA, MODEL_SCHEMA, VIZ_SCHEMA])
+    {
         assert_ne!(s.id, 0);
         assert_eq!(s.encoding, "jsonschema");
         assert_eq!(s.data, bytes);
@@ -65,8 +81,16 @@ fn round_trip_preserves_everything() {
     let results = log.channel_by_topic("/worker/results").unwrap();
     assert_eq!(results.message_encoding, "cbor");
     assert_eq!(results.metadata["schema_path"], "schemas/eval_result.json");
-    assert_eq!(log.schema(results.schema_id).unwrap().name, "pushgrasp.EvalResult");
-    assert_eq!(log.channel_by_topic("/worker/viz").unwrap().message_encoding, "json");
+    assert_eq!(
+        log.schema(results.schema_id).unwrap().name,
+        "pushgrasp.EvalResult"
+    );
+    assert_eq!(
+        log.channel_by_topic("/worker/viz")
+            .unwrap()
+            .message_encoding,
+        "json"
+    );
 
     // Messages: the exact bytes, stamps and order.
     assert_same(&log.messages, &written);
@@ -79,7 +103,11 @@ fn round_trip_preserves_everything() {
             .collect();
         assert_eq!(seqs, (1..=200).collect::<Vec<u32>>(), "{topic}");
     }
-    assert!(log.messages.windows(2).all(|w| w[0].log_time <= w[1].log_time));
+    assert!(
+        log.messages
+            .windows(2)
+            .all(|w| w[0].log_time <= w[1].log_time)
+    );
     assert!(log.messages.iter().all(|m| (t0..=t1).contains(&m.log_time)));
     for (i, m) in log.messages.iter().enumerate() {
         if i % 5 == 4 {
@@ -163,7 +191,10 @@ fn writer_misuse_is_a_typed_error() {
         a.add_schema("x", b"{not json"),
         Err(Error::InvalidSchema { .. })
     ));
-    assert!(matches!(a.add_schema("", b"{}"), Err(Error::InvalidSchema { .. })));
+    assert!(matches!(
+        a.add_schema("", b"{}"),
+        Err(Error::InvalidSchema { .. })
+    ));
     let s = a.add_schema("pushgrasp.Batch", b"{}").unwrap();
     assert_eq!(a.add_schema("pushgrasp.Batch", b"{}").unwrap(), s);
     assert!(matches!(
@@ -174,18 +205,29 @@ fn writer_misuse_is_a_typed_error() {
         a.add_channel("/out", s, MessageEncoding::Cbor, &BTreeMap::new()),
         Err(Error::InvalidName { .. })
     ));
-    let c = a.add_channel("batches", s, MessageEncoding::Cbor, &BTreeMap::new()).unwrap();
+    let c = a
+        .add_channel("batches", s, MessageEncoding::Cbor, &BTreeMap::new())
+        .unwrap();
     assert_eq!(
-        a.add_channel("batches", s, MessageEncoding::Cbor, &BTreeMap::new()).unwrap(),
+        a.add_channel("batches", s, MessageEncoding::Cbor, &BTreeMap::new())
+            .unwrap(),
         c
     );
     assert_eq!(a.topic(c), Some("/perturb/batches"));
     assert!(matches!(
         b.write(c, b"x"),
-        Err(Error::UnknownId { what: "channel", .. })
+        Err(Error::UnknownId {
+            what: "channel",
+            ..
+        })
     ));
     assert!(matches!(
-        LogWriter::create_at(dir.path().join("c.mcap"), "Bad-Stage", &BTreeMap::new(), WriterOptions::default()),
+        LogWriter::create_at(
+            dir.path().join("c.mcap"),
+            "Bad-Stage",
+            &BTreeMap::new(),
+            WriterOptions::default()
+        ),
         Err(Error::InvalidName { .. })
     ));
 }
@@ -223,10 +265,32 @@ fn a_killed_writer_keeps_everything_up_to_its_last_flush() {
     let r = recovery(&log.status);
     assert_same(&log.messages, &flushed);
     assert_eq!(r.messages, 120);
-    assert!(r.stopped_by.is_none(), "{r}");
-    let kinds: Vec<_> = r.problems.iter().map(|p| p.kind).collect();
-    assert_eq!(kinds, [ProblemKind::MissingDataEnd, ProblemKind::Unfinished]);
+    // The next chunk's header (with its placeholder length) reached the file as soon as
+    // that chunk was opened: mcap's writer asks the BufWriter for its position, which
+    // flushes it.
+    let stop = r.stopped_by.as_ref().unwrap();
+    assert_eq!(stop.kind, ProblemKind::OpenChunk, "{r}");
     assert_eq!(log.run_info(), Some(&run_info()));
+
+    // Killed right after a flush, before any further message: the file just stops.
+    let path = dir.path().join("w2.mcap");
+    let mut f = Fixture::new(&path, manual_flush_options(1024 * 1024));
+    for i in 0..10 {
+        f.write(i, 200);
+    }
+    f.writer.flush().unwrap();
+    let flushed = f.written.clone();
+    std::mem::forget(f.writer);
+    let log = read(&path).unwrap();
+    let r = recovery(&log.status);
+    assert_same(&log.messages, &flushed);
+    assert!(r.stopped_by.is_none(), "{r}");
+    assert_eq!(r.unreadable_bytes, 0);
+    let kinds: Vec<_> = r.problems.iter().map(|p| p.kind).collect();
+    assert_eq!(
+        kinds,
+        [ProblemKind::MissingDataEnd, ProblemKind::Unfinished]
+    );
 }
 
 #[test]
@@ -268,7 +332,10 @@ fn truncation_keeps_every_flushed_chunk() {
             f.write(batch * 25 + i, 150 + 40 * (i % 4));
         }
         f.writer.flush().unwrap();
-        flush_points.push((std::fs::metadata(&path).unwrap().len() as usize, f.written.len()));
+        flush_points.push((
+            std::fs::metadata(&path).unwrap().len() as usize,
+            f.written.len(),
+        ));
     }
     let unfinished = std::fs::read(&path).unwrap();
     let written = f.written.clone();
@@ -326,8 +393,11 @@ fn damaged_chunks_are_skipped_and_reported() {
     let r = recovery(&log.status);
     assert_eq!(log.stats.bad_chunks, 1);
     assert!(r.stopped_by.is_none());
-    assert!(r.problems.iter().any(|p| p.kind == ProblemKind::BadChunk
-        && p.offset == chunk.chunk_start_offset));
+    assert!(
+        r.problems
+            .iter()
+            .any(|p| p.kind == ProblemKind::BadChunk && p.offset == chunk.chunk_start_offset)
+    );
     assert_eq!(r.unreadable_bytes, chunk.chunk_length);
     // Everything but the messages of that one chunk, in order.
     let lost = written.len() - log.messages.len();
@@ -347,26 +417,33 @@ fn damaged_chunks_are_skipped_and_reported() {
     bytes[at] ^= 0x01;
     let log = read_bytes(&bytes).unwrap();
     assert_same(&log.messages, &written);
-    assert!(recovery(&log.status)
-        .problems
-        .iter()
-        .any(|p| p.kind == ProblemKind::BadSummary));
+    assert!(
+        recovery(&log.status)
+            .problems
+            .iter()
+            .any(|p| p.kind == ProblemKind::BadSummary)
+    );
 
     // A flipped byte in the header's library string: caught by the data-section CRC.
     let mut bytes = pristine.clone();
     bytes[30] ^= 0x01;
     let log = read_bytes(&bytes).unwrap();
     assert_same(&log.messages, &written);
-    assert!(recovery(&log.status)
-        .problems
-        .iter()
-        .any(|p| p.kind == ProblemKind::DataCrc));
+    assert!(
+        recovery(&log.status)
+            .problems
+            .iter()
+            .any(|p| p.kind == ProblemKind::DataCrc)
+    );
 }
 
 #[test]
 fn inputs_that_are_not_mcap_are_errors() {
     assert!(matches!(read_bytes(b""), Err(Error::Empty)));
-    assert!(matches!(read_bytes(b"\x89MCAQ0\r\n...."), Err(Error::NotMcap)));
+    assert!(matches!(
+        read_bytes(b"\x89MCAQ0\r\n...."),
+        Err(Error::NotMcap)
+    ));
     assert!(matches!(read_bytes(&[0u8; 4096]), Err(Error::NotMcap)));
     let dir = tempfile::tempdir().unwrap();
     let empty = dir.path().join("empty.mcap");
@@ -448,7 +525,10 @@ fn recover_rewrites_a_truncated_file_into_a_complete_one() {
     let report = recover(&path, &out2).unwrap();
     assert!(report.input_status.is_complete());
     assert_same(&read(&out2).unwrap().messages, &written);
-    assert!(matches!(recover(&path, &path), Err(Error::OutputIsInput { .. })));
+    assert!(matches!(
+        recover(&path, &path),
+        Err(Error::OutputIsInput { .. })
+    ));
 }
 
 #[test]
@@ -468,10 +548,15 @@ fn info_summarises_complete_and_recovered_files() {
     assert_eq!(i.run_info, run_info());
     assert_eq!(i.log_time_range, Some((first, last)));
     assert_eq!(i.channels.len(), 3);
-    assert!(i.channels.iter().all(|c| c.messages == 20
-        && c.first_sequence == Some(1)
-        && c.last_sequence == Some(20)));
-    assert_eq!(i.channels[0].schema.as_deref(), Some("pushgrasp.EvalResult"));
+    assert!(
+        i.channels.iter().all(|c| c.messages == 20
+            && c.first_sequence == Some(1)
+            && c.last_sequence == Some(20))
+    );
+    assert_eq!(
+        i.channels[0].schema.as_deref(),
+        Some("pushgrasp.EvalResult")
+    );
     assert!(i.chunks > 1);
     let text = i.to_string();
     assert!(text.contains("status:    complete"), "{text}");
@@ -518,13 +603,21 @@ fn a_run_directory_is_listed_and_merged_by_log_time() {
     let root = tempfile::tempdir().unwrap();
     let run = "run-merge";
     let mut writers = Vec::new();
-    for (stage, instance) in [("perturb", None), ("worker", Some("0")), ("worker", Some("1"))] {
+    for (stage, instance) in [
+        ("perturb", None),
+        ("worker", Some("0")),
+        ("worker", Some("1")),
+    ] {
         let log = StageLog::new(run, stage, instance).unwrap();
-        let mut w = LogWriter::create(root.path(), &log, &run_info(), WriterOptions::default())
-            .unwrap();
+        let mut w =
+            LogWriter::create(root.path(), &log, &run_info(), WriterOptions::default()).unwrap();
         let s = w.add_schema("pushgrasp.Event", b"{}").unwrap();
-        let c = w.add_channel("out", s, MessageEncoding::Cbor, &BTreeMap::new()).unwrap();
-        let c2 = w.add_channel("other", s, MessageEncoding::Cbor, &BTreeMap::new()).unwrap();
+        let c = w
+            .add_channel("out", s, MessageEncoding::Cbor, &BTreeMap::new())
+            .unwrap();
+        let c2 = w
+            .add_channel("other", s, MessageEncoding::Cbor, &BTreeMap::new())
+            .unwrap();
         writers.push((w, c, c2));
     }
     for i in 0..90usize {
@@ -541,7 +634,15 @@ fn a_run_directory_is_listed_and_merged_by_log_time() {
 
     let listing = list_run(&dir).unwrap();
     let names: Vec<_> = listing.files.iter().map(|f| f.file_name.as_str()).collect();
-    assert_eq!(names, ["aggregate.mcap", "perturb.mcap", "worker-0.mcap", "worker-1.mcap"]);
+    assert_eq!(
+        names,
+        [
+            "aggregate.mcap",
+            "perturb.mcap",
+            "worker-0.mcap",
+            "worker-1.mcap"
+        ]
+    );
     assert_eq!(listing.files[2].name.stage, "worker");
     assert_eq!(listing.files[2].name.instance.as_deref(), Some("0"));
     assert_eq!(listing.ignored, [dir.join("worker-0.recovered.mcap")]);
@@ -586,7 +687,9 @@ fn a_run_directory_is_listed_and_merged_by_log_time() {
 }
 
 fn cbor_k(v: &ciborium::Value) -> u64 {
-    let ciborium::Value::Map(entries) = v else { panic!("not a map") };
+    let ciborium::Value::Map(entries) = v else {
+        panic!("not a map")
+    };
     for (k, v) in entries {
         if k.as_text() == Some("k") {
             return u64::try_from(v.as_integer().unwrap()).unwrap();

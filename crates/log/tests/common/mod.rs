@@ -46,7 +46,10 @@ pub fn payload(channel: usize, index: usize, size: usize) -> Vec<u8> {
     let bits = size / 2;
     let value = Value::Map(vec![
         (Value::Text("k".into()), Value::Integer(index.into())),
-        (Value::Text("channel".into()), Value::Integer(channel.into())),
+        (
+            Value::Text("channel".into()),
+            Value::Integer(channel.into()),
+        ),
         (
             Value::Text("success".into()),
             Value::Bytes((0..bits).map(|i| (i % 7 == 0) as u8).collect()),
@@ -79,7 +82,10 @@ pub fn assert_same(read: &[LogMessage], written: &[Written]) {
         assert_eq!(&*r.topic, w.topic, "topic of message {i}");
         assert_eq!(r.sequence, w.stamp.sequence, "sequence of message {i}");
         assert_eq!(r.log_time, w.stamp.log_time, "log_time of message {i}");
-        assert_eq!(r.publish_time, w.stamp.publish_time, "publish_time of message {i}");
+        assert_eq!(
+            r.publish_time, w.stamp.publish_time,
+            "publish_time of message {i}"
+        );
         assert_eq!(r.data, w.data, "data of message {i}");
     }
 }
@@ -103,10 +109,19 @@ pub struct Fixture {
 impl Fixture {
     pub fn new(path: &Path, options: WriterOptions) -> Self {
         let mut writer = LogWriter::create_at(path, "worker", &run_info(), options).unwrap();
-        let result = writer.add_schema("pushgrasp.EvalResult", RESULT_SCHEMA).unwrap();
-        let model = writer.add_schema("pushgrasp.ObjectModel", MODEL_SCHEMA).unwrap();
-        let viz = writer.add_schema("foxglove.SceneUpdate", VIZ_SCHEMA).unwrap();
-        let md = BTreeMap::from([("schema_path".to_owned(), "schemas/eval_result.json".to_owned())]);
+        let result = writer
+            .add_schema("pushgrasp.EvalResult", RESULT_SCHEMA)
+            .unwrap();
+        let model = writer
+            .add_schema("pushgrasp.ObjectModel", MODEL_SCHEMA)
+            .unwrap();
+        let viz = writer
+            .add_schema("foxglove.SceneUpdate", VIZ_SCHEMA)
+            .unwrap();
+        let md = BTreeMap::from([(
+            "schema_path".to_owned(),
+            "schemas/eval_result.json".to_owned(),
+        )]);
         let c_result = writer
             .add_channel("results", result, MessageEncoding::Cbor, &md)
             .unwrap();
@@ -132,12 +147,18 @@ impl Fixture {
         let ch = i % 3;
         let (id, topic) = self.channels[ch].clone();
         let data = if ch == 2 {
-            format!(r#"{{"entities":[],"i":{i},"pad":"{}"}}"#, "x".repeat(size / 4)).into_bytes()
+            format!(
+                r#"{{"entities":[],"i":{i},"pad":"{}"}}"#,
+                "x".repeat(size / 4)
+            )
+            .into_bytes()
         } else {
             payload(ch, i, size)
         };
         let stamp = if i % 5 == 4 {
-            self.writer.write_with_publish_time(id, 1_000 + i as u64, &data).unwrap()
+            self.writer
+                .write_with_publish_time(id, 1_000 + i as u64, &data)
+                .unwrap()
         } else {
             self.writer.write(id, &data).unwrap()
         };
