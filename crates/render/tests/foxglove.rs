@@ -1,0 +1,128 @@
+//! The Foxglove SceneUpdate message against the vendored JSON Schema.
+
+mod common;
+
+use common::planned;
+use pushgrasp_render::{
+    FOXGLOVE_FRAME, FOXGLOVE_SCENE_UPDATE_SCHEMA, FOXGLOVE_SCENE_UPDATE_SCHEMA_NAME,
+    foxglove_scene_update,
+};
+use serde_json::Value;
+
+fn schema() -> Value {
+    serde_json::from_str(FOXGLOVE_SCENE_UPDATE_SCHEMA).expect("the vendored schema is JSON")
+}
+
+fn assert_valid(message: &Value) {
+    let validator = jsonschema::validator_for(&schema()).expect("a valid JSON Schema");
+    let errors: Vec<String> = validator
+        .iter_errors(message)
+        .map(|e| format!("{} at {}", e, e.instance_path()))
+        .collect();
+    assert!(errors.is_empty(), "{errors:#?}");
+}
+
+fn entity<'a>(message: &'a Value, id: &str) -> &'a Value {
+    message["entities"]
+        .as_array()
+        .expect("entities")
+        .iter()
+        .find(|e| e["id"] == id)
+        .unwrap_or_else(|| panic!("no entity {id}"))
+}
+
+#[test]
+fn the_vendored_schema_is_foxglove_scene_update() {
+    let s = schema();
+    assert_eq!(s["title"], FOXGLOVE_SCENE_UPDATE_SCHEMA_NAME);
+    assert_eq!(s["type"], "object");
+    // Self-contained: no references to resolve.
+    assert!(!FOXGLOVE_SCENE_UPDATE_SCHEMA.contains("$ref"));
+}
+
+#[test]
+fn a_plan_scene_validates_and_has_every_entity() {
+    let (model, report) = planned("l_bracket", 20);
+    let perturbations: Vec<_> = (0..12).map(|k| model.perturbation(k)).collect();
+    let ts = 1_700_000_123_456_789_012;
+    let message = foxglove_scene_update(&model, Some(&report), &perturbations, ts, 0.001);
+    assert_valid(&message);
+    assert_eq!(message["deletions"], Value::Array(vec![]));
+    for e in message["entities"].as_array().expect("entities") {
+        assert_eq!(e["frame_id"], FOXGLOVE_FRAME);
+        assert_eq!(e["timestamp"]["sec"], 1_700_000_123u64);
+        assert_eq!(e["timestamp"]["nsec"], 456_789_012u64);
+    }
+
+    let part = entity(&message, "pushgrasp/part");
+    let outline = &part["lines"][0];
+    assert_eq!(outline["type"], 1, "the part is a LINE_LOOP");
+    let points = outline["points"].as_array().expect("points");
+    assert_eq!(points.len(), model.nominal.vertices().len());
+    let v0 = model.nominal.vertices()[0];
+    assert!((points[0]["x"].as_f64().expect("x") - v0.x * 0.001).abs() < 1e-12);
+    assert!((points[0]["y"].as_f64().expect("y") - v0.y * 0.001).abs() < 1e-12);
+
+    let faint = entity(&message, "pushgrasp/perturbations")["lines"]
+        .as_array()
+        .expect("lines");
+    assert_eq!(faint.len(), 12);
+    assert!(faint.iter().all(|l| l["color"]["a"].as_f64() < Some(0.5)));
+
+    let approaches = &entity(&message, "pushgrasp/approaches")["lines"][0];
+    assert_eq!(approaches["type"], 2, "approach lines are a LINE_LIST");
+    let n = model.candidates.len();
+    assert_eq!(approaches["points"].as_array().map(Vec::len), Some(2 * n));
+    assert_eq!(approaches["colors"].as_array().map(Vec::len), Some(2 * n));
+
+    let gstar = entity(&message, "pushgrasp/gstar");
+    assert_eq!(
+        gstar["lines"].as_array().map(Vec::len),
+        Some(3),
+        "approach and both jaws"
+    );
+    let text = gstar["texts"][0]["text"].as_str().expect("label");
+    assert!(text.contains(&format!("{:.1}%", report.q_star)), "{text}");
+    let labels = entity(&message, "pushgrasp/labels");
+    assert!(
+        labels["texts"][0]["text"]
+            .as_str()
+            .is_some_and(|t| t.contains("N = 20"))
+    );
+}
+
+#[test]
+fn a_scene_without_a_report_validates_too() {
+    let (model, _) = planned("plug", 1);
+    for scale in [1.0, 0.0, f64::NAN] {
+        let message = foxglove_scene_update(&model, None, &[], 0, scale);
+        assert_valid(&message);
+        let ids: Vec<&str> = message["entities"]
+            .as_array()
+            .expect("entities")
+            .iter()
+            .filter_map(|e| e["id"].as_str())
+            .collect();
+        assert!(!ids.contains(&"pushgrasp/gstar"));
+        assert!(ids.contains(&"pushgrasp/approaches"));
+        // A bad scale falls back to 1: coordinates are the polygon's own.
+        let x = entity(&message, "pushgrasp/part")["lines"][0]["points"][0]["x"].as_f64();
+        assert_eq!(x, Some(model.nominal.vertices()[0].x));
+    }
+}
+
+#[test]
+fn the_schema_check_rejects_a_broken_message() {
+    let (model, _) = planned("rectangle", 1);
+    let mut message = foxglove_scene_update(&model, None, &[], 0, 1.0);
+    message["entities"][0]["lines"][0]["type"] = Value::from(7);
+    let validator = jsonschema::validator_for(&schema()).expect("a valid JSON Schema");
+    assert!(!validator.is_valid(&message));
+    message["entities"][0]["lines"][0]["type"] = Value::from(1);
+    assert!(validator.is_valid(&message));
+    message["entities"][0]
+        .as_object_mut()
+        .expect("object")
+        .remove("frame_id");
+    assert!(!validator.is_valid(&message));
+}
