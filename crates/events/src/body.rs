@@ -24,6 +24,12 @@ pub struct RunInfo {
     pub params: PlanParams,
     /// Wall clock at start, nanoseconds since the Unix epoch.
     pub started_unix_ns: u64,
+    /// Perturbations per work lease (the perturb stage's setting).
+    pub batch_size: u64,
+    /// Lease timeout of the perturb stage, in milliseconds.
+    pub lease_timeout_ms: u64,
+    /// The aggregate stage emits progress every this many perturbations (0: about 1%).
+    pub progress_every: u64,
 }
 
 /// The part to plan for, as given by the user.

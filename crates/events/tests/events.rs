@@ -41,6 +41,9 @@ fn samples() -> Vec<Event> {
             seed: 1,
             params: model.params.clone(),
             started_unix_ns: 1,
+            batch_size: 4,
+            lease_timeout_ms: 10_000,
+            progress_every: 0,
         }),
         Event::PlanRequest(PlanRequest {
             shape: ShapeInput {

@@ -1,0 +1,131 @@
+//! The stage host: moves encoded messages into a state machine and out again,
+//! recording both directions. The in-process runner and the stage processes
+//! use the same host, so what runs is what is logged.
+
+use pushgrasp_events::{Event, Message, decode, encode};
+
+use crate::machine::{Outbox, StageError, StageMachine};
+use crate::record::{Direction, Recorder};
+
+/// An encoded outgoing message.
+#[derive(Debug, Clone)]
+pub struct Outgoing {
+    pub event: Event,
+    pub bytes: Vec<u8>,
+}
+
+/// Why the host stopped.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum HostError {
+    #[error(transparent)]
+    Stage(#[from] StageError),
+    #[error("recording failed: {0}")]
+    Log(#[from] pushgrasp_log::Error),
+}
+
+/// A state machine with its outbox and optional recorder.
+#[derive(Debug)]
+pub struct StageHost<M> {
+    machine: M,
+    outbox: Outbox,
+    recorder: Option<Recorder>,
+    rejected: u64,
+}
+
+impl<M: StageMachine> StageHost<M> {
+    pub fn new(
+        machine: M,
+        run_id: &str,
+        instance: u32,
+        recorder: Option<Recorder>,
+    ) -> StageHost<M> {
+        let stage = machine.stage();
+        StageHost {
+            machine,
+            outbox: Outbox::new(run_id, stage, instance),
+            recorder,
+            rejected: 0,
+        }
+    }
+
+    pub fn machine(&self) -> &M {
+        &self.machine
+    }
+
+    /// Bytes received that were not a message (logged and ignored).
+    pub fn rejected(&self) -> u64 {
+        self.rejected
+    }
+
+    /// Handles one received message; returns what to send.
+    pub fn deliver(&mut self, bytes: &[u8]) -> Result<Vec<Outgoing>, HostError> {
+        let message = match decode(bytes) {
+            Ok(m) => m,
+            Err(e) => {
+                self.rejected += 1;
+                if let Some(r) = &mut self.recorder {
+                    r.log_rejected(bytes, &e.to_string())?;
+                }
+                return Ok(Vec::new());
+            }
+        };
+        self.deliver_message(&message, bytes)
+    }
+
+    /// Handles a decoded message whose encoding is `bytes`.
+    pub fn deliver_message(
+        &mut self,
+        message: &Message,
+        bytes: &[u8],
+    ) -> Result<Vec<Outgoing>, HostError> {
+        if let Some(r) = &mut self.recorder {
+            r.log(Direction::In, message.header.schema.as_str(), bytes)?;
+        }
+        let events = self.machine.handle(message)?;
+        let outgoing = self.send(events)?;
+        if let Some(r) = &mut self.recorder {
+            // A batch handled or a milestone reached: end the chunk so a crash loses little.
+            let milestone = matches!(
+                message.event,
+                Event::PerturbationBatch(_) | Event::WorkRequest(_)
+            ) || outgoing
+                .iter()
+                .any(|o| matches!(o.event, Event::Progress(_) | Event::PlanResult(_)));
+            if milestone {
+                r.flush()?;
+            } else {
+                r.maybe_flush()?;
+            }
+        }
+        Ok(outgoing)
+    }
+
+    /// Stamps, encodes and records events the host itself originates.
+    pub fn send(&mut self, events: Vec<Event>) -> Result<Vec<Outgoing>, HostError> {
+        let mut outgoing = Vec::with_capacity(events.len());
+        for event in events {
+            let header = self.outbox.header_for(&event);
+            let bytes = encode(&header, &event);
+            if let Some(r) = &mut self.recorder {
+                r.log(Direction::Out, event.schema(), &bytes)?;
+            }
+            outgoing.push(Outgoing { event, bytes });
+        }
+        Ok(outgoing)
+    }
+
+    /// The recorder, for extra channels.
+    pub fn recorder_mut(&mut self) -> Option<&mut Recorder> {
+        self.recorder.as_mut()
+    }
+
+    /// Finishes the log file and returns the machine.
+    pub fn finish(self) -> Result<(M, Option<std::path::PathBuf>), HostError> {
+        let path = match self.recorder {
+            Some(r) => Some(r.finish()?),
+            None => None,
+        };
+        Ok((self.machine, path))
+    }
+}

@@ -1,0 +1,40 @@
+//! # pushgrasp-pipeline
+//!
+//! The planner as an event-sourced pipeline. Each stage is a deterministic
+//! state machine ([`StageMachine`]) that consumes and produces
+//! [`pushgrasp_events`] messages and knows nothing of transports or logs:
+//!
+//! | stage | consumes | produces |
+//! |---|---|---|
+//! | [`ContourStage`] | `PlanRequest` | `ObjectModel` |
+//! | [`PerturbStage`] | `ObjectModel`, `WorkRequest`, `Stop`, `Tick`, `WorkerLost` | `PerturbationBatch`, `WorkIdle`, `LeaseRequeued` |
+//! | [`WorkerStage`] | `ObjectModel`, `PerturbationBatch`, `WorkIdle` | `EvalResult`, `WorkRequest` |
+//! | [`AggregateStage`] | `ObjectModel`, `EvalResult` | `Progress`, `Stop`, `PlanResult` |
+//!
+//! A [`StageHost`] moves encoded messages in and out of a machine and records
+//! both directions to the stage's MCAP file ([`Recorder`]). The in-process
+//! runner ([`run_in_process`]) drives the stages on threads; the stage
+//! processes drive the same hosts over shared memory. [`replay`] re-runs the
+//! recorded inputs and compares.
+//!
+//! The result equals `pushgrasp_core::plan` for the same parameters and seed,
+//! whatever the number of workers, because the aggregate folds in `k` order.
+
+mod aggregate;
+mod contour;
+mod host;
+mod machine;
+mod perturb;
+mod record;
+pub mod replay;
+mod runner;
+mod worker;
+
+pub use aggregate::AggregateStage;
+pub use contour::ContourStage;
+pub use host::{HostError, Outgoing, StageHost};
+pub use machine::{Outbox, StageError, StageMachine, idempotency_key};
+pub use perturb::{PerturbConfig, PerturbStage};
+pub use record::{Direction, Recorder, run_info_map, stream_name};
+pub use runner::{PlanSink, RunConfig, RunError, RunOutput, run_in_process};
+pub use worker::WorkerStage;

@@ -1,0 +1,243 @@
+//! The perturb stage: samples perturbations and hands them out as leases.
+//!
+//! It is the only source of work. Workers pull: each request reports the
+//! leases the worker finished and asks for the next. A lease is issued again
+//! (with a higher attempt number) when its worker is lost or it outlives the
+//! lease timeout; the aggregator keys results by `k`, so duplicates are
+//! harmless. Requests that cannot be served yet are parked and answered when
+//! work reappears or the run ends, so nothing polls.
+
+use std::collections::{BTreeMap, BTreeSet, VecDeque};
+
+use pushgrasp_events::{
+    Event, LeaseRequeued, Message, PerturbationBatch, RequeueReason, Stage, Stop, WorkIdle,
+    WorkRequest,
+};
+
+use crate::machine::{StageError, StageMachine};
+
+/// Tuning of the perturb stage.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PerturbConfig {
+    /// Perturbations per lease.
+    pub batch_size: u64,
+    /// A lease held longer than this (by the `Tick` clock) is issued again.
+    pub lease_timeout_ms: u64,
+}
+
+impl Default for PerturbConfig {
+    fn default() -> Self {
+        PerturbConfig {
+            batch_size: 4,
+            lease_timeout_ms: 10_000,
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+struct Lease {
+    k_start: u64,
+    k_end: u64,
+    attempt: u32,
+    worker: u32,
+    issued_ms: u64,
+}
+
+/// The perturb stage's state machine.
+#[derive(Debug)]
+pub struct PerturbStage {
+    config: PerturbConfig,
+    model: Option<(String, pushgrasp_core::ObjectModel)>,
+    next_k: u64,
+    /// No perturbation at or after this is needed.
+    limit: u64,
+    outstanding: BTreeMap<u64, Lease>,
+    requeued: VecDeque<(u64, u64, u32)>,
+    parked: BTreeSet<u32>,
+    next_lease: u64,
+    now_ms: u64,
+    stopped: bool,
+}
+
+impl PerturbStage {
+    pub fn new(config: PerturbConfig) -> PerturbStage {
+        PerturbStage {
+            config,
+            model: None,
+            next_k: 0,
+            limit: 0,
+            outstanding: BTreeMap::new(),
+            requeued: VecDeque::new(),
+            parked: BTreeSet::new(),
+            next_lease: 0,
+            now_ms: 0,
+            stopped: false,
+        }
+    }
+
+    /// Whether every perturbation has been handed out and reported back.
+    pub fn is_drained(&self) -> bool {
+        self.model.is_some() && self.all_issued() && self.outstanding.is_empty()
+    }
+
+    /// Leases currently held by workers.
+    pub fn outstanding(&self) -> usize {
+        self.outstanding.len()
+    }
+
+    fn all_issued(&self) -> bool {
+        self.stopped || (self.next_k >= self.limit && self.requeued.is_empty())
+    }
+
+    /// A new lease for `worker`, if there is work left.
+    fn issue(&mut self, worker: u32) -> Option<Event> {
+        let (model_id, model) = self.model.as_ref()?;
+        let (k_start, k_end, attempt) = if let Some(r) = self.requeued.pop_front() {
+            r
+        } else if !self.stopped && self.next_k < self.limit {
+            let start = self.next_k;
+            self.next_k = (start + self.config.batch_size).min(self.limit);
+            (start, self.next_k, 0)
+        } else {
+            return None;
+        };
+        let lease = self.next_lease;
+        self.next_lease += 1;
+        self.outstanding.insert(
+            lease,
+            Lease {
+                k_start,
+                k_end,
+                attempt,
+                worker,
+                issued_ms: self.now_ms,
+            },
+        );
+        Some(Event::PerturbationBatch(PerturbationBatch {
+            lease,
+            attempt,
+            worker,
+            model_id: model_id.clone(),
+            k_start,
+            k_end,
+            grasps: None,
+            perturbations: (k_start..k_end).map(|k| model.perturbation(k)).collect(),
+        }))
+    }
+
+    /// Returns the leases selected by `lost` to the queue.
+    fn requeue(&mut self, lost: impl Fn(&Lease) -> bool, reason: RequeueReason) -> Vec<Event> {
+        let ids: Vec<u64> = self
+            .outstanding
+            .iter()
+            .filter(|(_, l)| lost(l))
+            .map(|(&id, _)| id)
+            .collect();
+        let mut out = Vec::new();
+        for id in ids {
+            if let Some(l) = self.outstanding.remove(&id) {
+                let k_end = l.k_end.min(self.limit);
+                if l.k_start < k_end {
+                    self.requeued.push_back((l.k_start, k_end, l.attempt + 1));
+                }
+                out.push(Event::LeaseRequeued(LeaseRequeued {
+                    lease: id,
+                    worker: l.worker,
+                    k_start: l.k_start,
+                    k_end: l.k_end,
+                    reason,
+                }));
+            }
+        }
+        out
+    }
+
+    /// Serves parked workers now that work or the end has come.
+    fn serve_parked(&mut self, out: &mut Vec<Event>) {
+        while !self.requeued.is_empty() || (!self.stopped && self.next_k < self.limit) {
+            let Some(worker) = self.parked.pop_first() else {
+                return;
+            };
+            if let Some(batch) = self.issue(worker) {
+                out.push(batch);
+            }
+        }
+        if self.all_issued() && self.outstanding.is_empty() {
+            for worker in std::mem::take(&mut self.parked) {
+                out.push(Event::WorkIdle(WorkIdle { worker, done: true }));
+            }
+        }
+    }
+}
+
+impl StageMachine for PerturbStage {
+    fn stage(&self) -> Stage {
+        Stage::Perturb
+    }
+
+    fn handle(&mut self, input: &Message) -> Result<Vec<Event>, StageError> {
+        let mut out = Vec::new();
+        match &input.event {
+            Event::ObjectModel(m) => {
+                let model = m
+                    .to_model()
+                    .map_err(|e| StageError::InvalidModel(e.to_string()))?;
+                self.limit = model.params.perturbations as u64;
+                self.model = Some((m.model_id.clone(), model));
+                self.serve_parked(&mut out);
+            }
+            Event::WorkRequest(WorkRequest { worker, finished }) => {
+                for lease in finished {
+                    self.outstanding.remove(lease);
+                }
+                match self.issue(*worker) {
+                    Some(batch) => out.push(batch),
+                    None if self.all_issued()
+                        && self.outstanding.is_empty()
+                        && self.model.is_some() =>
+                    {
+                        out.push(Event::WorkIdle(WorkIdle {
+                            worker: *worker,
+                            done: true,
+                        }));
+                    }
+                    None => {
+                        self.parked.insert(*worker);
+                    }
+                }
+                self.serve_parked(&mut out);
+            }
+            Event::Stop(Stop { perturbations, .. }) => {
+                self.stopped = true;
+                self.limit = self.limit.min(*perturbations);
+                self.requeued
+                    .retain(|&(k_start, _, _)| k_start < *perturbations);
+                // Leases wholly past the stop point are no longer needed.
+                self.outstanding.retain(|_, l| l.k_start < *perturbations);
+                self.serve_parked(&mut out);
+            }
+            Event::Tick(tick) => {
+                self.now_ms = self.now_ms.max(tick.now_ms);
+                let (now, timeout) = (self.now_ms, self.config.lease_timeout_ms);
+                out = self.requeue(
+                    |l| now.saturating_sub(l.issued_ms) > timeout,
+                    RequeueReason::Timeout,
+                );
+                self.serve_parked(&mut out);
+            }
+            Event::WorkerLost(lost) => {
+                self.parked.remove(&lost.worker);
+                out = self.requeue(|l| l.worker == lost.worker, RequeueReason::WorkerGone);
+                self.serve_parked(&mut out);
+            }
+            _ => {}
+        }
+        Ok(out)
+    }
+
+    /// Never: the perturb stage serves until the plan process shuts the run
+    /// down, because a worker may still ask after the last lease came back.
+    fn is_finished(&self) -> bool {
+        false
+    }
+}

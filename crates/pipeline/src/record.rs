@@ -1,0 +1,236 @@
+//! Recording: one MCAP file per stage, logging every message it receives and sends.
+//!
+//! Channels are `/<stage>/in/<event>` and `/<stage>/out/<event>` (CBOR, with
+//! the event's JSON Schema from `schemas/`), plus `/<stage>/rejected` (JSON)
+//! for bytes that did not decode. The file's `run_info` metadata record holds
+//! the run's identity and every parameter.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use pushgrasp_events::{RunInfo, Stage, embedded_schema};
+use pushgrasp_log::{ChannelId, LogWriter, MessageEncoding, SchemaId, StageLog, WriterOptions};
+
+/// Which way a logged message went.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Direction {
+    In,
+    Out,
+}
+
+impl Direction {
+    pub fn name(self) -> &'static str {
+        match self {
+            Direction::In => "in",
+            Direction::Out => "out",
+        }
+    }
+}
+
+/// The stream name of an event schema: `pushgrasp.EvalResult` -> `eval_result`.
+pub fn stream_name(schema: &str) -> String {
+    let short = schema.strip_prefix("pushgrasp.").unwrap_or(schema);
+    let mut out = String::new();
+    for (i, c) in short.chars().enumerate() {
+        if c.is_ascii_uppercase() {
+            if i > 0 {
+                out.push('_');
+            }
+            out.push(c.to_ascii_lowercase());
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
+const REJECTED_SCHEMA: &[u8] = br#"{
+  "$schema": "https://json-schema.org/draft/2020-12/schema",
+  "title": "pushgrasp.Rejected",
+  "description": "Bytes a stage received that are not a pipeline message; logged and ignored.",
+  "type": "object",
+  "properties": {
+    "error": { "type": "string" },
+    "length": { "type": "integer", "minimum": 0 },
+    "head_hex": { "type": "string", "description": "The first bytes, hex-encoded." }
+  },
+  "required": ["error", "length", "head_hex"]
+}
+"#;
+
+/// The `run_info` metadata map of a run.
+pub fn run_info_map(
+    info: &RunInfo,
+    stage: Stage,
+    instance: Option<u32>,
+) -> BTreeMap<String, String> {
+    let mut map = BTreeMap::new();
+    map.insert("run_id".into(), info.run_id.clone());
+    map.insert("pushgrasp_version".into(), info.pushgrasp_version.clone());
+    map.insert("git_commit".into(), info.git_commit.clone());
+    map.insert(
+        "command_line".into(),
+        serde_json::to_string(&info.command_line).unwrap_or_default(),
+    );
+    map.insert("mode".into(), info.mode.clone());
+    map.insert("workers".into(), info.workers.to_string());
+    map.insert("seed".into(), info.seed.to_string());
+    map.insert(
+        "params".into(),
+        serde_json::to_string(&info.params).unwrap_or_default(),
+    );
+    map.insert("started_unix_ns".into(), info.started_unix_ns.to_string());
+    map.insert("stage".into(), stage.name().into());
+    if let Some(i) = instance {
+        map.insert("instance".into(), i.to_string());
+    }
+    map
+}
+
+/// Writes one stage's MCAP file.
+pub struct Recorder {
+    writer: LogWriter,
+    schemas: BTreeMap<String, SchemaId>,
+    channels: BTreeMap<(Direction, String), ChannelId>,
+    rejected: Option<ChannelId>,
+}
+
+impl std::fmt::Debug for Recorder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Recorder")
+            .field("path", &self.writer.path())
+            .finish()
+    }
+}
+
+impl Recorder {
+    /// Creates `dir/<run-id>/<stage>[-<instance>].mcap`.
+    pub fn create(
+        dir: &Path,
+        info: &RunInfo,
+        stage: Stage,
+        instance: Option<u32>,
+    ) -> Result<Recorder, pushgrasp_log::Error> {
+        let instance_name = instance.map(|i| i.to_string());
+        let log = StageLog::new(&info.run_id, stage.name(), instance_name.as_deref())?;
+        let writer = LogWriter::create(
+            dir,
+            &log,
+            &run_info_map(info, stage, instance),
+            WriterOptions::default(),
+        )?;
+        Ok(Recorder {
+            writer,
+            schemas: BTreeMap::new(),
+            channels: BTreeMap::new(),
+            rejected: None,
+        })
+    }
+
+    /// The file being written.
+    pub fn path(&self) -> PathBuf {
+        self.writer.path().to_path_buf()
+    }
+
+    /// Logs an encoded message of schema `schema`.
+    pub fn log(
+        &mut self,
+        direction: Direction,
+        schema: &str,
+        bytes: &[u8],
+    ) -> Result<(), pushgrasp_log::Error> {
+        let key = (direction, schema.to_string());
+        let channel = match self.channels.get(&key) {
+            Some(&c) => c,
+            None => {
+                let schema_id = match self.schemas.get(schema) {
+                    Some(&s) => s,
+                    None => {
+                        let text = embedded_schema(schema).unwrap_or("{}");
+                        let id = self.writer.add_schema(schema, text.as_bytes())?;
+                        self.schemas.insert(schema.to_string(), id);
+                        id
+                    }
+                };
+                let stream = format!("{}/{}", direction.name(), stream_name(schema));
+                let metadata = BTreeMap::from([
+                    ("schema_path".to_string(), format!("schemas/{schema}.json")),
+                    ("direction".to_string(), direction.name().to_string()),
+                ]);
+                let c = self.writer.add_channel(
+                    &stream,
+                    schema_id,
+                    MessageEncoding::Cbor,
+                    &metadata,
+                )?;
+                self.channels.insert(key, c);
+                c
+            }
+        };
+        self.writer.write(channel, bytes)?;
+        Ok(())
+    }
+
+    /// Logs bytes that did not decode.
+    pub fn log_rejected(&mut self, bytes: &[u8], error: &str) -> Result<(), pushgrasp_log::Error> {
+        let channel = match self.rejected {
+            Some(c) => c,
+            None => {
+                let schema = self
+                    .writer
+                    .add_schema("pushgrasp.Rejected", REJECTED_SCHEMA)?;
+                let c = self.writer.add_channel(
+                    "rejected",
+                    schema,
+                    MessageEncoding::Json,
+                    &BTreeMap::new(),
+                )?;
+                self.rejected = Some(c);
+                c
+            }
+        };
+        let head: String = bytes.iter().take(32).map(|b| format!("{b:02x}")).collect();
+        let json = serde_json::json!({ "error": error, "length": bytes.len(), "head_hex": head });
+        self.writer.write(channel, json.to_string().as_bytes())?;
+        Ok(())
+    }
+
+    /// Writes an extra JSON channel (e.g. a Foxglove scene) with its schema.
+    pub fn log_json(
+        &mut self,
+        stream: &str,
+        schema_name: &str,
+        schema: &[u8],
+        json: &[u8],
+    ) -> Result<(), pushgrasp_log::Error> {
+        let key = (Direction::Out, format!("json:{stream}"));
+        let channel = match self.channels.get(&key) {
+            Some(&c) => c,
+            None => {
+                let id = self.writer.add_schema(schema_name, schema)?;
+                let c =
+                    self.writer
+                        .add_channel(stream, id, MessageEncoding::Json, &BTreeMap::new())?;
+                self.channels.insert(key, c);
+                c
+            }
+        };
+        self.writer.write(channel, json)?;
+        Ok(())
+    }
+
+    /// Ends the current chunk (at the end of a batch).
+    pub fn flush(&mut self) -> Result<(), pushgrasp_log::Error> {
+        self.writer.flush()
+    }
+
+    /// Flushes if the flush interval has passed.
+    pub fn maybe_flush(&mut self) -> Result<(), pushgrasp_log::Error> {
+        self.writer.maybe_flush().map(|_| ())
+    }
+
+    /// Finishes the file (summary, index, end magic).
+    pub fn finish(self) -> Result<PathBuf, pushgrasp_log::Error> {
+        self.writer.finish().map(|s| s.path)
+    }
+}

@@ -1,0 +1,382 @@
+//! The in-process runner: the four stages on threads, connected by channels,
+//! exchanging exactly the encoded bytes that the stage processes exchange
+//! over shared memory.
+//!
+//! ```text
+//!  plan --PlanRequest--> contour --ObjectModel--> perturb, workers, aggregate
+//!  worker --WorkRequest--> perturb --PerturbationBatch | WorkIdle--> worker
+//!  worker --EvalResult--> aggregate --Stop--> perturb
+//!  perturb --LeaseRequeued--> aggregate --Progress, PlanResult--> plan
+//! ```
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
+use std::thread;
+use std::time::Duration;
+
+use pushgrasp_events::{
+    Event, Message, ObjectModel, PlanRequest, PlanResult, Progress, RunInfo, Stage, decode,
+};
+
+use crate::aggregate::AggregateStage;
+use crate::contour::ContourStage;
+use crate::host::{HostError, Outgoing, StageHost};
+use crate::machine::{StageError, StageMachine};
+use crate::perturb::{PerturbConfig, PerturbStage};
+use crate::record::Recorder;
+use crate::worker::WorkerStage;
+
+/// How to run.
+#[derive(Debug, Clone)]
+pub struct RunConfig {
+    /// Identity and settings of the run (logged by every stage).
+    pub run_info: RunInfo,
+    /// Number of worker threads (at least 1).
+    pub workers: u32,
+    /// Record every stage to `DIR/<run-id>/`.
+    pub record_dir: Option<PathBuf>,
+    /// Set to cancel the run; every stage then finishes its log and stops.
+    pub cancel: Arc<AtomicBool>,
+}
+
+impl RunConfig {
+    pub fn perturb_config(&self) -> PerturbConfig {
+        PerturbConfig {
+            batch_size: self.run_info.batch_size.max(1),
+            lease_timeout_ms: self.run_info.lease_timeout_ms,
+        }
+    }
+}
+
+/// What a run produced.
+#[derive(Debug, Clone)]
+pub struct RunOutput {
+    pub model: ObjectModel,
+    pub result: PlanResult,
+    /// The run directory, when recording.
+    pub run_dir: Option<PathBuf>,
+}
+
+/// Why a run failed.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RunError {
+    #[error("the run was cancelled")]
+    Cancelled,
+    #[error("{stage} stage failed: {source}")]
+    Stage {
+        stage: &'static str,
+        source: HostError,
+    },
+    #[error("could not create the {stage} log: {source}")]
+    Record {
+        stage: &'static str,
+        source: pushgrasp_log::Error,
+    },
+    #[error("the {0} stage stopped without a result")]
+    Lost(&'static str),
+}
+
+type Bytes = Arc<[u8]>;
+
+/// A machine that only records what the plan process sends and receives.
+#[derive(Debug, Default)]
+pub struct PlanSink {
+    result: Option<PlanResult>,
+}
+
+impl StageMachine for PlanSink {
+    fn stage(&self) -> Stage {
+        Stage::Plan
+    }
+
+    fn handle(&mut self, input: &Message) -> Result<Vec<Event>, StageError> {
+        if let Event::PlanResult(r) = &input.event {
+            self.result = Some(r.clone());
+        }
+        Ok(Vec::new())
+    }
+
+    fn is_finished(&self) -> bool {
+        self.result.is_some()
+    }
+}
+
+impl PlanSink {
+    /// The result, once received.
+    pub fn result(&self) -> Option<&PlanResult> {
+        self.result.as_ref()
+    }
+}
+
+fn recorder(
+    config: &RunConfig,
+    stage: Stage,
+    instance: Option<u32>,
+) -> Result<Option<Recorder>, RunError> {
+    match &config.record_dir {
+        None => Ok(None),
+        Some(dir) => Recorder::create(dir, &config.run_info, stage, instance)
+            .map(Some)
+            .map_err(|source| RunError::Record {
+                stage: stage.name(),
+                source,
+            }),
+    }
+}
+
+/// Where each stage's outputs go.
+#[derive(Clone)]
+struct Routes {
+    perturb: Sender<Bytes>,
+    workers: Vec<Sender<Bytes>>,
+    aggregate: Sender<Bytes>,
+    plan: Sender<Bytes>,
+}
+
+impl Routes {
+    /// Sends `out` to its receivers. A receiver that has already finished is not an error.
+    fn route(&self, out: Vec<Outgoing>) {
+        for o in out {
+            let bytes: Bytes = o.bytes.into();
+            match &o.event {
+                Event::ObjectModel(_) | Event::RunInfo(_) => {
+                    let _ = self.perturb.send(bytes.clone());
+                    let _ = self.aggregate.send(bytes.clone());
+                    for w in &self.workers {
+                        let _ = w.send(bytes.clone());
+                    }
+                }
+                Event::PerturbationBatch(b) => self.to_worker(b.worker, bytes),
+                Event::WorkIdle(i) => self.to_worker(i.worker, bytes),
+                Event::WorkRequest(_) => {
+                    let _ = self.perturb.send(bytes);
+                }
+                Event::EvalResult(_) | Event::LeaseRequeued(_) => {
+                    let _ = self.aggregate.send(bytes);
+                }
+                Event::Stop(_) => {
+                    let _ = self.perturb.send(bytes.clone());
+                    let _ = self.plan.send(bytes);
+                }
+                Event::Progress(_) | Event::PlanResult(_) => {
+                    let _ = self.plan.send(bytes);
+                }
+                _ => {}
+            }
+        }
+    }
+
+    fn to_worker(&self, worker: u32, bytes: Bytes) {
+        if let Some(w) = self.workers.get(worker as usize) {
+            let _ = w.send(bytes);
+        }
+    }
+}
+
+/// Runs one stage's loop until it finishes, is cancelled, or fails.
+fn stage_loop<M: StageMachine>(
+    mut host: StageHost<M>,
+    inbox: Receiver<Bytes>,
+    routes: Routes,
+    stop: [Arc<AtomicBool>; 2],
+) -> Result<(), RunError> {
+    let stage = host.machine().stage().name();
+    let fail = |source: HostError| RunError::Stage { stage, source };
+    loop {
+        match inbox.recv_timeout(Duration::from_millis(100)) {
+            Ok(bytes) => {
+                let out = host.deliver(&bytes).map_err(fail)?;
+                routes.route(out);
+                if host.machine().is_finished() {
+                    break;
+                }
+            }
+            Err(RecvTimeoutError::Timeout) => {}
+            Err(RecvTimeoutError::Disconnected) => break,
+        }
+        if stop.iter().any(|s| s.load(Ordering::Relaxed)) {
+            break;
+        }
+    }
+    host.finish().map_err(fail)?;
+    Ok(())
+}
+
+/// Runs `request` through the four stages on threads; calls `on_progress`
+/// for every progress event.
+pub fn run_in_process(
+    request: PlanRequest,
+    config: &RunConfig,
+    mut on_progress: impl FnMut(&Progress),
+) -> Result<RunOutput, RunError> {
+    let run_id = config.run_info.run_id.clone();
+    let workers = config.workers.max(1);
+    let run_dir = config.record_dir.as_ref().map(|d| d.join(&run_id));
+
+    let (perturb_tx, perturb_rx) = mpsc::channel();
+    let (aggregate_tx, aggregate_rx) = mpsc::channel();
+    let (plan_tx, plan_rx) = mpsc::channel::<Bytes>();
+    let mut worker_rx = Vec::new();
+    let mut worker_tx = Vec::new();
+    for _ in 0..workers {
+        let (tx, rx) = mpsc::channel();
+        worker_tx.push(tx);
+        worker_rx.push(rx);
+    }
+    let routes = Routes {
+        perturb: perturb_tx,
+        workers: worker_tx,
+        aggregate: aggregate_tx,
+        plan: plan_tx,
+    };
+
+    // Create every log before any thread starts, so a failure leaves nothing running.
+    let mut plan = StageHost::new(
+        PlanSink::default(),
+        &run_id,
+        0,
+        recorder(config, Stage::Plan, None)?,
+    );
+    let mut contour = StageHost::new(
+        ContourStage::new(),
+        &run_id,
+        0,
+        recorder(config, Stage::Contour, None)?,
+    );
+    let perturb = StageHost::new(
+        PerturbStage::new(config.perturb_config()),
+        &run_id,
+        0,
+        recorder(config, Stage::Perturb, None)?,
+    );
+    let aggregate = StageHost::new(
+        AggregateStage::new(config.run_info.progress_every),
+        &run_id,
+        0,
+        recorder(config, Stage::Aggregate, None)?,
+    );
+    let mut worker_hosts = Vec::new();
+    for w in 0..workers {
+        worker_hosts.push(StageHost::new(
+            WorkerStage::new(w),
+            &run_id,
+            w,
+            recorder(config, Stage::Worker, Some(w))?,
+        ));
+    }
+
+    let plan_fail = |source: HostError| RunError::Stage {
+        stage: "plan",
+        source,
+    };
+    // The run's identity goes to every stage first, then the request to contour.
+    let opening = plan
+        .send(vec![
+            Event::RunInfo(config.run_info.clone()),
+            Event::PlanRequest(request),
+        ])
+        .map_err(plan_fail)?;
+    let (run_info_bytes, request_bytes) = (opening[0].bytes.clone(), opening[1].bytes.clone());
+    contour
+        .deliver(&run_info_bytes)
+        .map_err(|source| RunError::Stage {
+            stage: "contour",
+            source,
+        })?;
+    routes.route(vec![opening[0].clone()]);
+    let model_out = contour
+        .deliver(&request_bytes)
+        .map_err(|source| RunError::Stage {
+            stage: "contour",
+            source,
+        })?;
+    let model = model_out
+        .iter()
+        .find_map(|o| match &o.event {
+            Event::ObjectModel(m) => Some(m.clone()),
+            _ => None,
+        })
+        .ok_or(RunError::Lost("contour"))?;
+    contour.finish().map_err(|source| RunError::Stage {
+        stage: "contour",
+        source,
+    })?;
+
+    // Set once the result is in: the perturb stage and any worker still busy
+    // with a lease past the stop point then finish their logs and exit.
+    let shutdown = Arc::new(AtomicBool::new(false));
+    let stop = [config.cancel.clone(), shutdown.clone()];
+    let result = thread::scope(|scope| -> Result<PlanResult, RunError> {
+        let mut handles = Vec::new();
+        {
+            let (r, s) = (routes.clone(), stop.clone());
+            handles.push(scope.spawn(move || stage_loop(perturb, perturb_rx, r, s)));
+        }
+        {
+            let (r, s) = (routes.clone(), stop.clone());
+            handles.push(scope.spawn(move || stage_loop(aggregate, aggregate_rx, r, s)));
+        }
+        for (host, rx) in worker_hosts.into_iter().zip(worker_rx) {
+            let (r, s) = (routes.clone(), stop.clone());
+            handles.push(scope.spawn(move || stage_loop(host, rx, r, s)));
+        }
+        routes.route(model_out);
+
+        // The plan process's own loop: progress and the result.
+        let mut outcome = Err(RunError::Lost("aggregate"));
+        loop {
+            match plan_rx.recv_timeout(Duration::from_millis(100)) {
+                Ok(bytes) => {
+                    if let Ok(message) = decode(&bytes) {
+                        if let Event::Progress(p) = &message.event {
+                            on_progress(p);
+                        }
+                    }
+                    plan.deliver(&bytes).map_err(plan_fail)?;
+                    if let Some(r) = plan.machine().result() {
+                        outcome = Ok(r.clone());
+                        break;
+                    }
+                }
+                Err(RecvTimeoutError::Timeout) => {
+                    if handles.iter().all(|h| h.is_finished()) {
+                        break;
+                    }
+                }
+                Err(RecvTimeoutError::Disconnected) => break,
+            }
+            if config.cancel.load(Ordering::Relaxed) {
+                outcome = Err(RunError::Cancelled);
+                break;
+            }
+        }
+        // Let every stage finish its log; the first stage error wins.
+        shutdown.store(true, Ordering::Relaxed);
+        let mut first_error = None;
+        for h in handles {
+            match h.join() {
+                Ok(Ok(())) => {}
+                Ok(Err(e)) => {
+                    config.cancel.store(true, Ordering::Relaxed);
+                    first_error.get_or_insert(e);
+                }
+                Err(_) => {
+                    first_error.get_or_insert(RunError::Lost("a stage thread panicked"));
+                }
+            }
+        }
+        plan.finish().map_err(plan_fail)?;
+        match first_error {
+            Some(e) => Err(e),
+            None => outcome,
+        }
+    })?;
+    Ok(RunOutput {
+        model,
+        result,
+        run_dir,
+    })
+}

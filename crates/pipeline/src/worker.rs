@@ -1,0 +1,107 @@
+//! The worker stage: perturbation batches in, one evaluation result per
+//! perturbation out, then a request for more work.
+
+use std::time::Instant;
+
+use pushgrasp_core::mechanics::Scratch;
+use pushgrasp_events::{EvalResult, Event, Message, Stage, WorkRequest};
+
+use crate::machine::{StageError, StageMachine};
+
+/// Evaluates every candidate grasp on each perturbation it is given.
+#[derive(Debug)]
+pub struct WorkerStage {
+    instance: u32,
+    model: Option<(String, pushgrasp_core::ObjectModel)>,
+    scratch: Scratch,
+    finished: bool,
+}
+
+impl WorkerStage {
+    pub fn new(instance: u32) -> WorkerStage {
+        WorkerStage {
+            instance,
+            model: None,
+            scratch: Scratch::default(),
+            finished: false,
+        }
+    }
+}
+
+impl StageMachine for WorkerStage {
+    fn stage(&self) -> Stage {
+        Stage::Worker
+    }
+
+    fn handle(&mut self, input: &Message) -> Result<Vec<Event>, StageError> {
+        match &input.event {
+            Event::ObjectModel(m) => {
+                let model = m
+                    .to_model()
+                    .map_err(|e| StageError::InvalidModel(e.to_string()))?;
+                self.model = Some((m.model_id.clone(), model));
+                // Ready: ask for the first batch.
+                Ok(vec![Event::WorkRequest(WorkRequest {
+                    worker: self.instance,
+                    finished: Vec::new(),
+                })])
+            }
+            Event::PerturbationBatch(batch) if batch.worker == self.instance => {
+                let Some((model_id, model)) = &self.model else {
+                    return Err(StageError::NoModel {
+                        stage: "worker",
+                        schema: "pushgrasp.PerturbationBatch",
+                    });
+                };
+                if &batch.model_id != model_id {
+                    return Ok(Vec::new());
+                }
+                let mut out = Vec::with_capacity(batch.perturbations.len() + 1);
+                for perturbation in &batch.perturbations {
+                    let start = Instant::now();
+                    let evaluation = model.evaluate(perturbation, &mut self.scratch);
+                    let eval_ns = start.elapsed().as_nanos() as u64;
+                    let outcomes = match &batch.grasps {
+                        None => evaluation.outcomes,
+                        Some(subset) => subset
+                            .iter()
+                            .filter_map(|&g| evaluation.outcomes.get(g as usize).copied())
+                            .collect(),
+                    };
+                    let (verdicts, aligned_edges) = EvalResult::encode_outcomes(&outcomes);
+                    out.push(Event::EvalResult(EvalResult {
+                        model_id: model_id.clone(),
+                        lease: batch.lease,
+                        attempt: batch.attempt,
+                        worker: self.instance,
+                        k: evaluation.k,
+                        validity: evaluation.validity,
+                        log_density: evaluation.log_density,
+                        grasps: batch.grasps.clone(),
+                        verdicts,
+                        aligned_edges,
+                        eval_ns,
+                    }));
+                }
+                out.push(Event::WorkRequest(WorkRequest {
+                    worker: self.instance,
+                    finished: vec![batch.lease],
+                }));
+                Ok(out)
+            }
+            Event::WorkIdle(idle) if idle.worker == self.instance && idle.done => {
+                self.finished = true;
+                Ok(Vec::new())
+            }
+            Event::Stop(_) => {
+                self.finished = true;
+                Ok(Vec::new())
+            }
+            _ => Ok(Vec::new()),
+        }
+    }
+
+    fn is_finished(&self) -> bool {
+        self.finished
+    }
+}
