@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use clap::Args;
 use pushgrasp_core::{
     GripperWidth, InvalidShapes, ObjectModel, PlanParams, Point, SigmaSpec, StopRule, Weighting,
@@ -248,12 +248,4 @@ pub fn parse_stop_rule(s: &str) -> Result<StopRule, String> {
 /// Fails with a usage-style input error.
 pub fn input_error(message: impl Into<String>) -> anyhow::Error {
     InputError(message.into()).into()
-}
-
-/// Rejects a zero or negative count.
-pub fn require_positive(name: &str, value: usize) -> Result<()> {
-    if value == 0 {
-        bail!(InputError(format!("{name} must be at least 1")));
-    }
-    Ok(())
 }

@@ -6,8 +6,7 @@ use std::fmt;
 pub const OK: i32 = 0;
 /// A runtime failure (I/O, a stage that died, an internal error).
 pub const FAILURE: i32 = 1;
-/// Bad command-line usage (reported by the argument parser).
-pub const USAGE: i32 = 2;
+/// Bad command-line usage is reported by the argument parser itself, with code 2.
 /// Invalid input: a bad polygon, shape file, image or parameter value.
 pub const INPUT: i32 = 3;
 /// A replay found a divergence from the recording.

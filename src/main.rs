@@ -3,7 +3,9 @@
 mod args;
 mod commands;
 mod exit;
+mod pictures;
 mod report;
+mod run;
 
 use clap::{Parser, Subcommand};
 
@@ -37,6 +39,10 @@ enum Command {
     Shapes(commands::shapes::ShapesArgs),
     /// Planner throughput on the built-in parts (median of repeated runs).
     Bench(commands::bench::BenchArgs),
+    /// Verify, re-aggregate or explain a recorded run (`plan --record`).
+    Replay(commands::replay::ReplayArgs),
+    /// Inspect, print or recover an MCAP log file.
+    Log(commands::log::LogArgs),
 }
 
 fn main() {
@@ -48,6 +54,8 @@ fn main() {
         Command::Convergence(a) => commands::convergence::run(a),
         Command::Shapes(a) => commands::shapes::run(a),
         Command::Bench(a) => commands::bench::run(a),
+        Command::Replay(a) => commands::replay::run(a),
+        Command::Log(a) => commands::log::run(a),
     };
     match result {
         Ok(()) => std::process::exit(exit::OK),

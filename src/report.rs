@@ -24,6 +24,12 @@ pub struct PlanDocument {
     pub perturbed_shapes: pushgrasp_core::plan::ShapeCounts,
     pub elapsed_s: f64,
     pub evaluations_per_second: f64,
+    /// The run id (every plan run has one, recorded or not).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub run_id: Option<String>,
+    /// Where the run was recorded (`--record`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub run_dir: Option<std::path::PathBuf>,
 }
 
 #[derive(Debug, Serialize)]
@@ -198,6 +204,8 @@ impl PlanDocument {
             } else {
                 0.0
             },
+            run_id: None,
+            run_dir: None,
         }
     }
 

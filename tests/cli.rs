@@ -4,7 +4,10 @@ use std::path::PathBuf;
 use std::process::{Command, Output};
 
 fn pushgrasp(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_pushgrasp")).args(args).output().expect("the binary runs")
+    Command::new(env!("CARGO_BIN_EXE_pushgrasp"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
 }
 
 fn stdout(o: &Output) -> String {
@@ -38,8 +41,20 @@ fn plan_with_no_arguments_ranks_the_default_shape() {
 
 #[test]
 fn plan_json_has_the_documented_fields() {
-    let doc = json(&pushgrasp(&["plan", "--shape", "plug", "--json", "-n", "30"]));
-    for key in ["shape", "params", "candidates", "perturbations", "best", "grasps", "nominal", "convergence", "elapsed_s"] {
+    let doc = json(&pushgrasp(&[
+        "plan", "--shape", "plug", "--json", "-n", "30",
+    ]));
+    for key in [
+        "shape",
+        "params",
+        "candidates",
+        "perturbations",
+        "best",
+        "grasps",
+        "nominal",
+        "convergence",
+        "elapsed_s",
+    ] {
         assert!(doc.get(key).is_some(), "missing {key}");
     }
     let grasps = doc["grasps"].as_array().unwrap();
@@ -50,7 +65,14 @@ fn plan_json_has_the_documented_fields() {
         assert!((0.0..=100.0).contains(&q));
         let ci = g["ci95"].as_array().unwrap();
         assert!(ci[0].as_f64().unwrap() <= q && q <= ci[1].as_f64().unwrap());
-        for key in ["point", "edge", "approach_deg", "direction", "successes", "nominal_force_closure"] {
+        for key in [
+            "point",
+            "edge",
+            "approach_deg",
+            "direction",
+            "successes",
+            "nominal_force_closure",
+        ] {
             assert!(g.get(key).is_some(), "grasp missing {key}");
         }
     }
@@ -63,16 +85,33 @@ fn plan_json_has_the_documented_fields() {
     // Absolute units for the resolved parameters.
     let p = &doc["params"];
     assert!(p["gripper_width"].as_f64().unwrap() > 50.0);
-    assert!((p["vertex_sigma"].as_f64().unwrap() - (0.2f64 * doc["shape"]["r_max"].as_f64().unwrap()).sqrt()).abs() < 1e-9);
+    assert!(
+        (p["vertex_sigma"].as_f64().unwrap()
+            - (0.2f64 * doc["shape"]["r_max"].as_f64().unwrap()).sqrt())
+        .abs()
+            < 1e-9
+    );
 }
 
 #[test]
 fn same_seed_gives_identical_json_with_one_and_two_threads() {
     let run = |threads: &str| {
-        let mut doc = json(&pushgrasp(&["plan", "--shape", "tabbed_bracket", "--rho", "4", "--json", "--seed", "7", "--threads", threads]));
+        let mut doc = json(&pushgrasp(&[
+            "plan",
+            "--shape",
+            "tabbed_bracket",
+            "--rho",
+            "4",
+            "--json",
+            "--seed",
+            "7",
+            "--threads",
+            threads,
+        ]));
         let obj = doc.as_object_mut().unwrap();
         obj.remove("elapsed_s");
         obj.remove("evaluations_per_second");
+        obj.remove("run_id");
         obj["params"].as_object_mut().unwrap().remove("threads");
         serde_json::to_string(&doc).unwrap()
     };
@@ -87,7 +126,10 @@ fn a_self_intersecting_polygon_is_rejected_with_a_clear_message() {
     let o = pushgrasp(&["plan", "--polygon", file.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(3));
     let err = stderr(&o);
-    assert!(err.contains("not simple") && err.contains("edge 0") && err.contains("edge 2"), "{err}");
+    assert!(
+        err.contains("not simple") && err.contains("edge 0") && err.contains("edge 2"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -97,12 +139,32 @@ fn bad_inputs_fail_with_input_or_usage_codes_never_a_panic() {
     let garbage = dir.join("garbage.json");
     std::fs::write(&garbage, "{not json").unwrap();
     let cases: Vec<(Vec<String>, i32)> = vec![
-        (vec!["plan".into(), "--polygon".into(), missing.display().to_string()], 3),
-        (vec!["plan".into(), "--polygon".into(), garbage.display().to_string()], 3),
-        (vec!["plan".into(), "--shape".into(), "no_such_part".into()], 3),
+        (
+            vec![
+                "plan".into(),
+                "--polygon".into(),
+                missing.display().to_string(),
+            ],
+            3,
+        ),
+        (
+            vec![
+                "plan".into(),
+                "--polygon".into(),
+                garbage.display().to_string(),
+            ],
+            3,
+        ),
+        (
+            vec!["plan".into(), "--shape".into(), "no_such_part".into()],
+            3,
+        ),
         (vec!["plan".into(), "--angles".into(), "4".into()], 3),
         (vec!["plan".into(), "--mu=-1".into()], 3),
-        (vec!["plan".into(), "--vertex-sigma".into(), "std:3".into()], 2),
+        (
+            vec!["plan".into(), "--vertex-sigma".into(), "std:3".into()],
+            2,
+        ),
         (vec!["plan".into(), "-n".into(), "0".into()], 3),
         (vec!["plan".into(), "--stop".into(), "window:0".into()], 2),
         (vec!["eval".into(), "--grasp".into(), "100000".into()], 3),
@@ -119,25 +181,74 @@ fn bad_inputs_fail_with_input_or_usage_codes_never_a_panic() {
 fn eval_explains_every_step_of_a_successful_grasp() {
     let dir = temp_dir("eval");
     let file = dir.join("plate.json");
-    std::fs::write(&file, r#"{"name": "plate", "vertices": [[0,0],[200,0],[200,100],[0,100]]}"#).unwrap();
-    let o = pushgrasp(&["eval", "--polygon", file.to_str().unwrap(), "--point", "100,0", "--direction", "0,1"]);
+    std::fs::write(
+        &file,
+        r#"{"name": "plate", "vertices": [[0,0],[200,0],[200,100],[0,100]]}"#,
+    )
+    .unwrap();
+    let o = pushgrasp(&[
+        "eval",
+        "--polygon",
+        file.to_str().unwrap(),
+        "--point",
+        "100,0",
+        "--direction",
+        "0,1",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let text = stdout(&o);
-    for needle in ["first contact", "edge 0 flush", "Z1", "Z2", "Z3", "Z4", "Z5", "jaw 2", "verdict: SUCCESS"] {
+    for needle in [
+        "first contact",
+        "edge 0 flush",
+        "Z1",
+        "Z2",
+        "Z3",
+        "Z4",
+        "Z5",
+        "jaw 2",
+        "verdict: SUCCESS",
+    ] {
         assert!(text.contains(needle), "missing `{needle}` in\n{text}");
     }
-    let e = json(&pushgrasp(&["eval", "--polygon", file.to_str().unwrap(), "--point", "100,0", "--direction", "-0.3,1", "--json"]));
+    let e = json(&pushgrasp(&[
+        "eval",
+        "--polygon",
+        file.to_str().unwrap(),
+        "--point",
+        "100,0",
+        "--direction",
+        "-0.3,1",
+        "--json",
+    ]));
     assert!(e["push"]["contact_angle_deg"].as_f64().unwrap().abs() > 1.0);
     assert!(e["push"]["b1"].is_number() && e["push"]["b2"].is_number());
 }
 
 #[test]
 fn eval_of_a_plan_candidate_matches_its_nominal_force_closure_flag() {
-    let doc = json(&pushgrasp(&["plan", "--shape", "u_bracket", "--json", "-n", "5"]));
+    let doc = json(&pushgrasp(&[
+        "plan",
+        "--shape",
+        "u_bracket",
+        "--json",
+        "-n",
+        "5",
+    ]));
     for g in doc["grasps"].as_array().unwrap().iter().take(20) {
         let index = g["index"].to_string();
-        let e = json(&pushgrasp(&["eval", "--shape", "u_bracket", "--grasp", &index, "--json"]));
-        assert_eq!(e["outcome"]["verdict"] == "force_closure", g["nominal_force_closure"].as_bool().unwrap(), "grasp {index}");
+        let e = json(&pushgrasp(&[
+            "eval",
+            "--shape",
+            "u_bracket",
+            "--grasp",
+            &index,
+            "--json",
+        ]));
+        assert_eq!(
+            e["outcome"]["verdict"] == "force_closure",
+            g["nominal_force_closure"].as_bool().unwrap(),
+            "grasp {index}"
+        );
     }
 }
 
@@ -163,7 +274,18 @@ fn convergence_prints_one_csv_row_per_prefix() {
 #[test]
 fn sweep_covers_the_requested_grid() {
     let doc = json(&pushgrasp(&[
-        "sweep", "--shape", "trapezoid", "--dc-values", "0,0.06", "--angle-counts", "5", "--rho-values", "1.5,3", "-n", "10", "--json",
+        "sweep",
+        "--shape",
+        "trapezoid",
+        "--dc-values",
+        "0,0.06",
+        "--angle-counts",
+        "5",
+        "--rho-values",
+        "1.5,3",
+        "-n",
+        "10",
+        "--json",
     ]));
     assert_eq!(doc["rows"].as_array().unwrap().len(), 4);
 }

@@ -20,6 +20,9 @@ pub struct ConvergenceArgs {
     /// Print JSON instead of CSV.
     #[arg(long)]
     pub json: bool,
+
+    #[command(flatten)]
+    pub pictures: crate::pictures::PictureArgs,
 }
 
 #[derive(Debug, serde::Serialize)]
@@ -43,6 +46,7 @@ pub fn run(args: &ConvergenceArgs) -> Result<()> {
     let model = build_model(&shape, params)?;
     let report = with_threads(args.threads, || pushgrasp_core::plan(&model))?;
     let c = &report.convergence;
+    args.pictures.write_convergence(&shape.file.name, c)?;
     if args.json {
         let doc = ConvergenceDocument {
             shape: shape.file.name.clone(),

@@ -36,6 +36,9 @@ pub struct EvalArgs {
     /// Print the explanation as JSON.
     #[arg(long)]
     pub json: bool,
+
+    #[command(flatten)]
+    pub pictures: crate::pictures::PictureArgs,
 }
 
 pub fn run(args: &EvalArgs) -> Result<()> {
@@ -76,6 +79,14 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         None => Part::new(model.nominal.vertices().to_vec(), model.center_of_mass),
     };
     let explanation = explain(&part, &approach, &model.push);
+    let title = match (args.grasp, args.perturbation) {
+        (Some(g), Some(k)) => format!("{}, grasp {g}, perturbation {k}", shape.file.name),
+        (Some(g), None) => format!("{}, grasp {g}, nominal shape", shape.file.name),
+        (None, Some(k)) => format!("{}, perturbation {k}", shape.file.name),
+        (None, None) => format!("{}, nominal shape", shape.file.name),
+    };
+    args.pictures
+        .write_explanation(&part, &explanation, &title)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&explanation)?);
     } else {

@@ -3,6 +3,8 @@
 pub mod bench;
 pub mod convergence;
 pub mod eval;
+pub mod log;
 pub mod plan;
+pub mod replay;
 pub mod shapes;
 pub mod sweep;

@@ -1,7 +1,7 @@
 //! The event bodies, one type per schema.
 
 use pushgrasp_core::mechanics::part::ShapeValidity;
-use pushgrasp_core::mechanics::{NO_EDGE, Outcome, Verdict};
+use pushgrasp_core::mechanics::{Outcome, Verdict};
 use pushgrasp_core::{
     CandidateGrasp, CandidateSet, ModelError, Perturbation, PlanParams, PlanReport, Point,
     Uncertainty,
@@ -187,47 +187,52 @@ pub struct EvalResult {
     pub log_density: f64,
     /// Candidate indices evaluated (`None`: all, in order).
     pub grasps: Option<Vec<u32>>,
-    /// Verdict code per evaluated candidate (0 = force closure; see `Verdict`).
+    /// Verdict code per evaluated candidate, one byte each (0 = force
+    /// closure; see `Verdict`). A CBOR byte string; base64 in JSON.
+    #[serde(with = "serde_bytes")]
+    #[schemars(with = "String", extend("contentEncoding" = "base64"))]
     pub verdicts: Vec<u8>,
-    /// Aligned edge per evaluated candidate (65535: none).
-    pub aligned_edges: Vec<u16>,
+    /// Aligned edge per evaluated candidate, two bytes each, little-endian
+    /// (65535: none). A CBOR byte string; base64 in JSON.
+    #[serde(with = "serde_bytes")]
+    #[schemars(with = "String", extend("contentEncoding" = "base64"))]
+    pub aligned_edges: Vec<u8>,
     /// Evaluation time in nanoseconds (a measurement: not replayed).
     pub eval_ns: u64,
 }
 
 impl EvalResult {
-    /// The outcomes carried, or `None` if a code is unknown.
+    /// The aligned edge recorded for the `i`-th evaluated candidate.
+    pub fn aligned_edge(&self, i: usize) -> Option<u16> {
+        let b = self.aligned_edges.get(2 * i..2 * i + 2)?;
+        Some(u16::from_le_bytes([b[0], b[1]]))
+    }
+
+    /// The outcomes carried, or `None` if a code is unknown or the arrays disagree.
     pub fn outcomes(&self) -> Option<Vec<Outcome>> {
-        if self.verdicts.len() != self.aligned_edges.len() {
+        if 2 * self.verdicts.len() != self.aligned_edges.len() {
             return None;
         }
         self.verdicts
             .iter()
-            .zip(&self.aligned_edges)
-            .map(|(&v, &e)| {
-                Verdict::from_code(v).map(|verdict| Outcome {
-                    verdict,
-                    aligned_edge: e,
+            .enumerate()
+            .map(|(i, &v)| {
+                Some(Outcome {
+                    verdict: Verdict::from_code(v)?,
+                    aligned_edge: self.aligned_edge(i)?,
                 })
             })
             .collect()
     }
 
-    /// Splits outcomes into the two wire arrays.
-    pub fn encode_outcomes(outcomes: &[Outcome]) -> (Vec<u8>, Vec<u16>) {
-        outcomes
+    /// Packs outcomes into the two byte strings.
+    pub fn encode_outcomes(outcomes: &[Outcome]) -> (Vec<u8>, Vec<u8>) {
+        let verdicts = outcomes.iter().map(|o| o.verdict.code()).collect();
+        let edges = outcomes
             .iter()
-            .map(|o| {
-                (
-                    o.verdict.code(),
-                    if o.aligned_edge == NO_EDGE {
-                        NO_EDGE
-                    } else {
-                        o.aligned_edge
-                    },
-                )
-            })
-            .unzip()
+            .flat_map(|o| o.aligned_edge.to_le_bytes())
+            .collect();
+        (verdicts, edges)
     }
 }
 
@@ -333,9 +338,10 @@ macro_rules! events {
                 }
             }
 
-            pub(crate) fn from_body(schema: &str, body: ciborium::Value) -> Result<Event, String> {
+            /// Decodes the whole message again, now with the body's concrete type.
+            pub(crate) fn from_message_bytes(schema: &str, bytes: &[u8]) -> Result<Event, String> {
                 match schema {
-                    $($name => body.deserialized::<$variant>().map(Event::$variant).map_err(|e| e.to_string()),)*
+                    $($name => crate::decode_typed::<$variant>(bytes).map(Event::$variant),)*
                     other => Err(format!("unknown schema {other}")),
                 }
             }

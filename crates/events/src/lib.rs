@@ -161,11 +161,27 @@ pub(crate) struct WireRef<'a, T> {
     pub(crate) body: &'a T,
 }
 
+/// First pass: the header only; the body is skipped without building anything.
+#[derive(Deserialize)]
+struct WireHead {
+    header: Header,
+    #[serde(rename = "body")]
+    _body: serde::de::IgnoredAny,
+}
+
+/// Second pass: header and body with the body's concrete type.
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
-struct WireRaw {
-    header: Header,
-    body: ciborium::Value,
+struct WireTyped<T> {
+    #[serde(rename = "header")]
+    _header: Header,
+    body: T,
+}
+
+pub(crate) fn decode_typed<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Result<T, String> {
+    ciborium::de::from_reader_with_recursion_limit::<WireTyped<T>, _>(bytes, RECURSION_LIMIT)
+        .map(|w| w.body)
+        .map_err(|e| e.to_string())
 }
 
 /// Encodes `event` with `header` (whose `schema` and `version` are set here).
@@ -190,7 +206,7 @@ pub fn decode(bytes: &[u8]) -> Result<Message, DecodeError> {
             max: MAX_MESSAGE_BYTES,
         });
     }
-    let raw: WireRaw = ciborium::de::from_reader_with_recursion_limit(bytes, RECURSION_LIMIT)
+    let raw: WireHead = ciborium::de::from_reader_with_recursion_limit(bytes, RECURSION_LIMIT)
         .map_err(|e| DecodeError::Malformed(e.to_string()))?;
     let schema = raw.header.schema.clone();
     if !EVENT_SCHEMAS.contains(&schema.as_str()) {
@@ -203,7 +219,7 @@ pub fn decode(bytes: &[u8]) -> Result<Message, DecodeError> {
             expected: SCHEMA_VERSION,
         });
     }
-    let event = Event::from_body(&schema, raw.body)
+    let event = Event::from_message_bytes(&schema, bytes)
         .map_err(|detail| DecodeError::Body { schema, detail })?;
     Ok(Message {
         header: raw.header,

@@ -163,7 +163,7 @@ fn every_message_round_trips_and_validates_against_its_schema() {
         let message = decode(bytes).unwrap();
         assert_eq!(message.event, event);
         assert_eq!(message.header.schema, event.schema());
-        let value: serde_json::Value = serde_json::to_value(to_value(bytes).unwrap()).unwrap();
+        let value: serde_json::Value = pushgrasp_log::cbor_bytes_to_json(bytes).unwrap();
         let schema: serde_json::Value =
             serde_json::from_str(embedded_schema(event.schema()).unwrap()).unwrap();
         let validator = jsonschema::validator_for(&schema).unwrap();
@@ -178,7 +178,7 @@ fn every_message_round_trips_and_validates_against_its_schema() {
 #[test]
 fn a_message_of_one_type_fails_another_types_schema() {
     let bytes = &encoded_samples()[10]; // a Tick
-    let value: serde_json::Value = serde_json::to_value(to_value(bytes).unwrap()).unwrap();
+    let value: serde_json::Value = pushgrasp_log::cbor_bytes_to_json(bytes).unwrap();
     let schema: serde_json::Value =
         serde_json::from_str(embedded_schema("pushgrasp.Stop").unwrap()).unwrap();
     assert!(!jsonschema::validator_for(&schema).unwrap().is_valid(&value));

@@ -10,6 +10,7 @@ use crate::record::{Direction, Recorder};
 /// An encoded outgoing message.
 #[derive(Debug, Clone)]
 pub struct Outgoing {
+    pub header: pushgrasp_events::Header,
     pub event: Event,
     pub bytes: Vec<u8>,
 }
@@ -110,7 +111,15 @@ impl<M: StageMachine> StageHost<M> {
             if let Some(r) = &mut self.recorder {
                 r.log(Direction::Out, event.schema(), &bytes)?;
             }
-            outgoing.push(Outgoing { event, bytes });
+            let header = pushgrasp_events::Header {
+                schema: event.schema().to_string(),
+                ..header
+            };
+            outgoing.push(Outgoing {
+                header,
+                event,
+                bytes,
+            });
         }
         Ok(outgoing)
     }

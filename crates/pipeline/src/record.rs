@@ -113,12 +113,13 @@ impl Recorder {
     ) -> Result<Recorder, pushgrasp_log::Error> {
         let instance_name = instance.map(|i| i.to_string());
         let log = StageLog::new(&info.run_id, stage.name(), instance_name.as_deref())?;
-        let writer = LogWriter::create(
-            dir,
-            &log,
-            &run_info_map(info, stage, instance),
-            WriterOptions::default(),
-        )?;
+        let mut options = WriterOptions::default();
+        // zstd level 1: most of the default level's compression at a fraction of its cost.
+        options.compression_level = 1;
+        // Flushed chunks survive a killed process (they are in the page cache);
+        // fsync only adds power-loss safety, at several milliseconds per file.
+        options.sync_interval = None;
+        let writer = LogWriter::create(dir, &log, &run_info_map(info, stage, instance), options)?;
         Ok(Recorder {
             writer,
             schemas: BTreeMap::new(),

@@ -350,10 +350,24 @@ fn divergence(stage: &str, logged: &Message, replayed: Option<(&Header, &Event)>
             }
         }
     };
-    let grasp = path
-        .strip_prefix("/body/verdicts/")
-        .or_else(|| path.strip_prefix("/body/aligned_edges/"))
-        .and_then(|i| i.parse().ok());
+    // Per-grasp arrays are byte strings: find the grasp and show the verdicts by name.
+    let mut grasp = None;
+    let (mut path, mut logged_value, mut replayed_value) = (path, logged_value, replayed_value);
+    if let (Event::EvalResult(a), Some((_, Event::EvalResult(b)))) = (&logged.event, replayed) {
+        let describe = |r: &EvalResult, i: usize| {
+            let verdict = r.verdicts.get(i).and_then(|&c| Verdict::from_code(c));
+            format!("{verdict:?} (aligned edge {:?})", r.aligned_edge(i))
+        };
+        let n = a.verdicts.len().max(b.verdicts.len());
+        if let Some(i) = (0..n).find(|&i| {
+            a.verdicts.get(i) != b.verdicts.get(i) || a.aligned_edge(i) != b.aligned_edge(i)
+        }) {
+            grasp = Some(i);
+            path = format!("/body/verdicts/{i}");
+            logged_value = describe(a, i);
+            replayed_value = describe(b, i);
+        }
+    }
     Divergence {
         stage: stage.to_string(),
         schema: logged.header.schema.clone(),

@@ -81,6 +81,16 @@ pub enum RunError {
 
 type Bytes = Arc<[u8]>;
 
+/// What travels on a stage's inbox: the encoded bytes (what is logged and
+/// what would cross shared memory) with their decoded form, so that a
+/// broadcast is decoded once, not once per receiver.
+#[derive(Clone)]
+enum Mail {
+    Message(Arc<(Message, Bytes)>),
+    /// The run is over: finish the log and exit now.
+    Shutdown,
+}
+
 /// A machine that only records what the plan process sends and receives.
 #[derive(Debug, Default)]
 pub struct PlanSink {
@@ -130,9 +140,9 @@ fn recorder(
 /// Where each stage's outputs go.
 #[derive(Clone)]
 struct Routes {
-    perturb: Sender<Bytes>,
-    workers: Vec<Sender<Bytes>>,
-    aggregate: Sender<Bytes>,
+    perturb: Sender<Mail>,
+    workers: Vec<Sender<Mail>>,
+    aggregate: Sender<Mail>,
     plan: Sender<Bytes>,
 }
 
@@ -141,24 +151,33 @@ impl Routes {
     fn route(&self, out: Vec<Outgoing>) {
         for o in out {
             let bytes: Bytes = o.bytes.into();
-            match &o.event {
+            let message = Message {
+                header: o.header,
+                event: o.event,
+            };
+            let mail = Mail::Message(Arc::new((message, bytes.clone())));
+            let Mail::Message(shared) = &mail else {
+                continue;
+            };
+            let event = &shared.0.event;
+            match event {
                 Event::ObjectModel(_) | Event::RunInfo(_) => {
-                    let _ = self.perturb.send(bytes.clone());
-                    let _ = self.aggregate.send(bytes.clone());
+                    let _ = self.perturb.send(mail.clone());
+                    let _ = self.aggregate.send(mail.clone());
                     for w in &self.workers {
-                        let _ = w.send(bytes.clone());
+                        let _ = w.send(mail.clone());
                     }
                 }
-                Event::PerturbationBatch(b) => self.to_worker(b.worker, bytes),
-                Event::WorkIdle(i) => self.to_worker(i.worker, bytes),
+                Event::PerturbationBatch(b) => self.to_worker(b.worker, mail),
+                Event::WorkIdle(i) => self.to_worker(i.worker, mail),
                 Event::WorkRequest(_) => {
-                    let _ = self.perturb.send(bytes);
+                    let _ = self.perturb.send(mail);
                 }
                 Event::EvalResult(_) | Event::LeaseRequeued(_) => {
-                    let _ = self.aggregate.send(bytes);
+                    let _ = self.aggregate.send(mail);
                 }
                 Event::Stop(_) => {
-                    let _ = self.perturb.send(bytes.clone());
+                    let _ = self.perturb.send(mail);
                     let _ = self.plan.send(bytes);
                 }
                 Event::Progress(_) | Event::PlanResult(_) => {
@@ -169,9 +188,19 @@ impl Routes {
         }
     }
 
-    fn to_worker(&self, worker: u32, bytes: Bytes) {
+    fn to_worker(&self, worker: u32, mail: Mail) {
         if let Some(w) = self.workers.get(worker as usize) {
-            let _ = w.send(bytes);
+            let _ = w.send(mail);
+        }
+    }
+
+    /// Tells every stage thread to finish now.
+    fn shutdown(&self) {
+        for inbox in std::iter::once(&self.perturb)
+            .chain(&self.workers)
+            .chain(std::iter::once(&self.aggregate))
+        {
+            let _ = inbox.send(Mail::Shutdown);
         }
     }
 }
@@ -179,16 +208,18 @@ impl Routes {
 /// Runs one stage's loop until it finishes, is cancelled, or fails.
 fn stage_loop<M: StageMachine>(
     mut host: StageHost<M>,
-    inbox: Receiver<Bytes>,
+    inbox: Receiver<Mail>,
     routes: Routes,
-    stop: [Arc<AtomicBool>; 2],
+    cancel: Arc<AtomicBool>,
 ) -> Result<(), RunError> {
     let stage = host.machine().stage().name();
     let fail = |source: HostError| RunError::Stage { stage, source };
     loop {
         match inbox.recv_timeout(Duration::from_millis(100)) {
-            Ok(bytes) => {
-                let out = host.deliver(&bytes).map_err(fail)?;
+            Ok(Mail::Shutdown) => break,
+            Ok(Mail::Message(shared)) => {
+                let (message, bytes) = &*shared;
+                let out = host.deliver_message(message, bytes).map_err(fail)?;
                 routes.route(out);
                 if host.machine().is_finished() {
                     break;
@@ -197,11 +228,37 @@ fn stage_loop<M: StageMachine>(
             Err(RecvTimeoutError::Timeout) => {}
             Err(RecvTimeoutError::Disconnected) => break,
         }
-        if stop.iter().any(|s| s.load(Ordering::Relaxed)) {
+        if cancel.load(Ordering::Relaxed) {
             break;
         }
     }
     host.finish().map_err(fail)?;
+    Ok(())
+}
+
+/// Perturbations drawn in the Foxglove scene of a recording.
+const SCENE_PERTURBATIONS: u64 = 30;
+
+/// Writes the `/plan/viz` Foxglove scene (the part, perturbations, and the
+/// ranked approach lines once there is a report).
+fn log_scene(
+    plan: &mut StageHost<PlanSink>,
+    model: Option<&pushgrasp_core::ObjectModel>,
+    report: Option<&pushgrasp_core::PlanReport>,
+) -> Result<(), HostError> {
+    let (Some(recorder), Some(model)) = (plan.recorder_mut(), model) else {
+        return Ok(());
+    };
+    let shown = SCENE_PERTURBATIONS.min(model.params.perturbations as u64);
+    let perturbations: Vec<_> = (0..shown).map(|k| model.perturbation(k)).collect();
+    let now = pushgrasp_log::now_ns().unwrap_or(0);
+    let scene = pushgrasp_render::foxglove_scene_update(model, report, &perturbations, now, 1.0);
+    recorder.log_json(
+        "viz",
+        pushgrasp_render::FOXGLOVE_SCENE_UPDATE_SCHEMA_NAME,
+        pushgrasp_render::FOXGLOVE_SCENE_UPDATE_SCHEMA.as_bytes(),
+        scene.to_string().as_bytes(),
+    )?;
     Ok(())
 }
 
@@ -304,23 +361,21 @@ pub fn run_in_process(
         stage: "contour",
         source,
     })?;
+    let core_model = model.to_model().ok();
+    log_scene(&mut plan, core_model.as_ref(), None).map_err(plan_fail)?;
 
-    // Set once the result is in: the perturb stage and any worker still busy
-    // with a lease past the stop point then finish their logs and exit.
-    let shutdown = Arc::new(AtomicBool::new(false));
-    let stop = [config.cancel.clone(), shutdown.clone()];
     let result = thread::scope(|scope| -> Result<PlanResult, RunError> {
         let mut handles = Vec::new();
         {
-            let (r, s) = (routes.clone(), stop.clone());
+            let (r, s) = (routes.clone(), config.cancel.clone());
             handles.push(scope.spawn(move || stage_loop(perturb, perturb_rx, r, s)));
         }
         {
-            let (r, s) = (routes.clone(), stop.clone());
+            let (r, s) = (routes.clone(), config.cancel.clone());
             handles.push(scope.spawn(move || stage_loop(aggregate, aggregate_rx, r, s)));
         }
         for (host, rx) in worker_hosts.into_iter().zip(worker_rx) {
-            let (r, s) = (routes.clone(), stop.clone());
+            let (r, s) = (routes.clone(), config.cancel.clone());
             handles.push(scope.spawn(move || stage_loop(host, rx, r, s)));
         }
         routes.route(model_out);
@@ -353,8 +408,10 @@ pub fn run_in_process(
                 break;
             }
         }
-        // Let every stage finish its log; the first stage error wins.
-        shutdown.store(true, Ordering::Relaxed);
+        // The result is in (or the run failed): the perturb stage and any worker
+        // still busy with a lease past the stop point finish their logs and exit.
+        routes.shutdown();
+        // The first stage error wins.
         let mut first_error = None;
         for h in handles {
             match h.join() {
@@ -367,6 +424,9 @@ pub fn run_in_process(
                     first_error.get_or_insert(RunError::Lost("a stage thread panicked"));
                 }
             }
+        }
+        if let Ok(r) = &outcome {
+            log_scene(&mut plan, core_model.as_ref(), Some(&r.report)).map_err(plan_fail)?;
         }
         plan.finish().map_err(plan_fail)?;
         match first_error {

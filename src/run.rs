@@ -1,0 +1,125 @@
+//! Running the pipeline from the command line: run identity, signals, progress.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::{SystemTime, UNIX_EPOCH};
+
+use anyhow::{Context, Result};
+use pushgrasp_core::PlanParams;
+use pushgrasp_events::{Progress, RunInfo};
+
+/// Where `--record` with no directory writes.
+pub const DEFAULT_RECORD_DIR: &str = "runs";
+
+/// A fresh run id: UTC time plus a short random suffix, e.g. `20261212T214501Z-3fa2`.
+pub fn new_run_id() -> String {
+    let now = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .unwrap_or_default();
+    let secs = now.as_secs() as i64;
+    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    let suffix = (now.subsec_nanos() ^ (std::process::id().wrapping_mul(2_654_435_761))) & 0xffff;
+    format!(
+        "{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z-{suffix:04x}",
+        rem / 3600,
+        rem / 60 % 60,
+        rem % 60
+    )
+}
+
+/// The run's identity record.
+pub fn run_info(run_id: &str, params: &PlanParams, mode: &str, workers: u32) -> RunInfo {
+    RunInfo {
+        run_id: run_id.to_string(),
+        pushgrasp_version: env!("CARGO_PKG_VERSION").to_string(),
+        git_commit: env!("PUSHGRASP_GIT_COMMIT").to_string(),
+        command_line: std::env::args().collect(),
+        mode: mode.to_string(),
+        workers,
+        seed: params.seed,
+        params: params.clone(),
+        started_unix_ns: SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map(|d| d.as_nanos() as u64)
+            .unwrap_or(0),
+        batch_size: 4,
+        lease_timeout_ms: 10_000,
+        progress_every: 0,
+    }
+}
+
+/// A flag set by SIGINT or SIGTERM, so stages can finish their logs and stop.
+pub fn cancel_on_signals() -> Result<Arc<AtomicBool>> {
+    let flag = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, flag.clone())
+            .context("installing the signal handler")?;
+    }
+    Ok(flag)
+}
+
+/// Shows progress: a bar on a terminal, JSON Lines on stderr with `--json`.
+pub struct ProgressView {
+    bar: Option<indicatif::ProgressBar>,
+    json: bool,
+}
+
+impl ProgressView {
+    pub fn new(total: u64, json: bool, quiet: bool) -> ProgressView {
+        use std::io::IsTerminal;
+        let bar = (!json && !quiet && std::io::stderr().is_terminal()).then(|| {
+            let bar = indicatif::ProgressBar::new(total);
+            let style = indicatif::ProgressStyle::with_template(
+                "{bar:40.cyan/blue} {pos}/{len} perturbations  {msg}  [{elapsed_precise}]",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
+            bar.set_style(style);
+            bar
+        });
+        ProgressView {
+            bar,
+            json: json && !quiet,
+        }
+    }
+
+    pub fn update(&self, p: &Progress) {
+        if let Some(bar) = &self.bar {
+            bar.set_position(p.done);
+            bar.set_message(format!(
+                "{:.0} evaluations/s  g* = {}  Q* = {:.1}%",
+                p.evaluations_per_second,
+                p.best.map_or("-".to_string(), |b| b.to_string()),
+                p.q_star
+            ));
+        }
+        if self.json {
+            let line = serde_json::json!({ "type": "progress", "data": p });
+            eprintln!("{line}");
+        }
+    }
+
+    pub fn finish(&self) {
+        if let Some(bar) = &self.bar {
+            bar.finish_and_clear();
+        }
+    }
+}
+
+/// `--record` resolved: `None` when not recording.
+pub fn record_dir(record: &Option<Option<PathBuf>>) -> Option<PathBuf> {
+    record.as_ref().map(|d| {
+        d.clone()
+            .unwrap_or_else(|| PathBuf::from(DEFAULT_RECORD_DIR))
+    })
+}
