@@ -243,8 +243,8 @@ impl PlanDocument {
         let _ = writeln!(out);
         let _ = writeln!(
             out,
-            "{:>4}  {:>6}  {:>15}  {:>18}  {:>4}  {:>7}  {}",
-            "rank", "Q", "95% CI", "contact point", "edge", "angle", "main failure"
+            "{:>4}  {:>6}  {:>15}  {:>18}  {:>4}  {:>7}  main failure",
+            "rank", "Q", "95% CI", "contact point", "edge", "angle"
         );
         for (rank, &i) in report.ranking().iter().take(top).enumerate() {
             let g = &self.grasps[i];

@@ -1,4 +1,5 @@
 //! The real binary, run as a user would.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 
 use std::path::PathBuf;
 use std::process::{Command, Output};

@@ -1,15 +1,20 @@
 //! Golden recordings replay exactly; killed and damaged runs are recovered, not crashed on.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 fn pushgrasp(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_pushgrasp")).args(args).output().expect("the binary runs")
+    Command::new(env!("CARGO_BIN_EXE_pushgrasp"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
 }
 
 fn json(o: &Output) -> serde_json::Value {
-    serde_json::from_slice(&o.stdout).unwrap_or_else(|e| panic!("bad JSON ({e}): {}", String::from_utf8_lossy(&o.stdout)))
+    serde_json::from_slice(&o.stdout)
+        .unwrap_or_else(|e| panic!("bad JSON ({e}): {}", String::from_utf8_lossy(&o.stdout)))
 }
 
 fn golden() -> Vec<PathBuf> {
@@ -17,7 +22,13 @@ fn golden() -> Vec<PathBuf> {
     let mut runs: Vec<PathBuf> = std::fs::read_dir(dir)
         .unwrap()
         .map(|e| e.unwrap().path())
-        .filter(|p| p.is_dir() && p.file_name().unwrap().to_string_lossy().starts_with("golden-"))
+        .filter(|p| {
+            p.is_dir()
+                && p.file_name()
+                    .unwrap()
+                    .to_string_lossy()
+                    .starts_with("golden-")
+        })
         .collect();
     runs.sort();
     runs
@@ -37,16 +48,27 @@ fn golden_recordings_replay_identically() {
     for run in runs {
         let run = run.to_str().unwrap();
         let o = pushgrasp(&["replay", run, "--verify", "--json"]);
-        assert_eq!(o.status.code(), Some(0), "{run}: {}", String::from_utf8_lossy(&o.stdout));
+        assert_eq!(
+            o.status.code(),
+            Some(0),
+            "{run}: {}",
+            String::from_utf8_lossy(&o.stdout)
+        );
         let report = json(&o);
         assert!(report["missing"].as_array().unwrap().is_empty());
         for stage in report["stages"].as_array().unwrap() {
             let status = stage["status"]["status"].as_str().unwrap();
-            assert!(status == "identical" || status == "origin", "{run}: {stage}");
+            assert!(
+                status == "identical" || status == "origin",
+                "{run}: {stage}"
+            );
         }
         let again = json(&pushgrasp(&["replay", run, "--aggregate-only", "--json"]));
         assert_eq!(again["matches_logged"], true, "{run}");
-        let size: u64 = std::fs::read_dir(run).unwrap().map(|e| e.unwrap().metadata().unwrap().len()).sum();
+        let size: u64 = std::fs::read_dir(run)
+            .unwrap()
+            .map(|e| e.unwrap().metadata().unwrap().len())
+            .sum();
         assert!(size < 1_000_000, "{run} is {size} bytes");
     }
 }
@@ -55,7 +77,10 @@ fn golden_recordings_replay_identically() {
 fn a_killed_run_leaves_logs_that_recover_and_replay_up_to_the_loss() {
     let dir = temp_dir("killed");
     let mut child = Command::new(env!("CARGO_BIN_EXE_pushgrasp"))
-        .args(["plan", "--shape", "plug", "--rho", "10", "-n", "200000", "--quiet", "--run-id", "killed", "--record"])
+        .args([
+            "plan", "--shape", "plug", "--rho", "10", "-n", "200000", "--quiet", "--run-id",
+            "killed", "--record",
+        ])
         .arg(&dir)
         .stdout(Stdio::null())
         .stderr(Stdio::null())
@@ -66,7 +91,9 @@ fn a_killed_run_leaves_logs_that_recover_and_replay_up_to_the_loss() {
     let start = Instant::now();
     loop {
         std::thread::sleep(Duration::from_millis(100));
-        let flushed = std::fs::metadata(run.join("aggregate.mcap")).map(|m| m.len()).unwrap_or(0);
+        let flushed = std::fs::metadata(run.join("aggregate.mcap"))
+            .map(|m| m.len())
+            .unwrap_or(0);
         if flushed > 150_000 || start.elapsed() > Duration::from_secs(20) {
             break;
         }
@@ -75,21 +102,52 @@ fn a_killed_run_leaves_logs_that_recover_and_replay_up_to_the_loss() {
     child.wait().unwrap();
 
     let o = pushgrasp(&["replay", run.to_str().unwrap(), "--verify", "--json"]);
-    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stdout));
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
     let report = json(&o);
-    let missing: Vec<String> = report["missing"].as_array().unwrap().iter().map(|m| m.as_str().unwrap().to_string()).collect();
-    assert!(missing.iter().any(|m| m.contains("truncated")), "{missing:?}");
-    assert!(missing.iter().any(|m| m.contains("no plan result")), "{missing:?}");
+    let missing: Vec<String> = report["missing"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m.as_str().unwrap().to_string())
+        .collect();
+    assert!(
+        missing.iter().any(|m| m.contains("truncated")),
+        "{missing:?}"
+    );
+    assert!(
+        missing.iter().any(|m| m.contains("no plan result")),
+        "{missing:?}"
+    );
 
-    let recovered = pushgrasp(&["log", "recover", run.join("aggregate.mcap").to_str().unwrap(), "--json"]);
+    let recovered = pushgrasp(&[
+        "log",
+        "recover",
+        run.join("aggregate.mcap").to_str().unwrap(),
+        "--json",
+    ]);
     assert!(recovered.status.success());
     let r = json(&recovered);
     assert!(r["messages"].as_u64().unwrap() > 10, "{r}");
     assert_eq!(r["input_complete"], false);
-    let info = json(&pushgrasp(&["log", "info", r["output"].as_str().unwrap(), "--json"]));
+    let info = json(&pushgrasp(&[
+        "log",
+        "info",
+        r["output"].as_str().unwrap(),
+        "--json",
+    ]));
     assert_eq!(info["status"]["complete"], true, "{info}");
 
-    let again = json(&pushgrasp(&["replay", run.to_str().unwrap(), "--aggregate-only", "--json"]));
+    let again = json(&pushgrasp(&[
+        "replay",
+        run.to_str().unwrap(),
+        "--aggregate-only",
+        "--json",
+    ]));
     let folded = again["report"]["perturbations"].as_u64().unwrap();
     assert!(folded > 0 && folded < 200_000);
     assert_eq!(again["missing_from"].as_u64(), Some(folded));
@@ -113,7 +171,11 @@ fn a_flipped_byte_is_reported_not_crashed_on() {
     std::fs::write(&victim, &bytes).unwrap();
 
     let info = pushgrasp(&["log", "info", victim.to_str().unwrap(), "--json"]);
-    assert!(info.status.success(), "{}", String::from_utf8_lossy(&info.stderr));
+    assert!(
+        info.status.success(),
+        "{}",
+        String::from_utf8_lossy(&info.stderr)
+    );
     assert_eq!(json(&info)["status"]["complete"], false);
     let o = pushgrasp(&["replay", run.to_str().unwrap(), "--verify"]);
     let stderr = String::from_utf8_lossy(&o.stderr);

@@ -59,7 +59,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         }
         (None, Some(point), Some(direction)) => {
             let d = Vector::new(direction.x, direction.y);
-            if !(d.norm() > 0.0) {
+            if d.norm().is_nan() || d.norm() == 0.0 {
                 bail!(input_error("--direction must be a non-zero vector"));
             }
             Approach {

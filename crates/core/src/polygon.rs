@@ -114,7 +114,7 @@ impl Polygon {
             });
         }
         let mut area = geometry::signed_area(&vertices);
-        if !(area.abs() > 1e-12 * scale * scale) {
+        if area.is_nan() || area.abs() <= 1e-12 * scale * scale {
             return Err(PolygonError::ZeroArea { area });
         }
         let reversed = area < 0.0;

@@ -32,7 +32,7 @@ const Z95: f64 = 1.959_963_984_540_054;
 /// assert!((lo - 40.38).abs() < 0.01 && (hi - 59.62).abs() < 0.01);
 /// ```
 pub fn wilson_interval(p_hat: f64, n: f64) -> (f64, f64) {
-    if !(n > 0.0) {
+    if n.is_nan() || n <= 0.0 {
         return (0.0, 100.0);
     }
     let z2 = Z95 * Z95;

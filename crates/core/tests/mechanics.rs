@@ -1,4 +1,5 @@
 //! Named geometric cases for each zero-slip and force-closure condition.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 
 use pushgrasp_core::mechanics::contact::{ContactKind, FirstContact, JawEnd, first_contact};
 use pushgrasp_core::mechanics::push::{PushFailure, push_geometry};

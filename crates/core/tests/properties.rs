@@ -1,5 +1,6 @@
 //! Property tests of invariants: the grouped fast path against the reference
 //! evaluation, the filter's guarantees, explanations, and thread independence.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 
 use proptest::prelude::*;
 use pushgrasp_core::geometry::{first_self_intersection, point_segment_distance};

@@ -1,4 +1,5 @@
 //! Schemas, round trips and total decoding.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 
 use proptest::prelude::*;
 use pushgrasp_core::mechanics::Scratch;

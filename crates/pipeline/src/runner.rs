@@ -17,7 +17,7 @@ use std::thread;
 use std::time::Duration;
 
 use pushgrasp_events::{
-    Event, Message, ObjectModel, PlanRequest, PlanResult, Progress, RunInfo, Stage, decode,
+    Event, Message, ObjectModel, PlanRequest, PlanResult, Progress, RunInfo, Stage,
 };
 
 use crate::aggregate::AggregateStage;
@@ -143,7 +143,7 @@ struct Routes {
     perturb: Sender<Mail>,
     workers: Vec<Sender<Mail>>,
     aggregate: Sender<Mail>,
-    plan: Sender<Bytes>,
+    plan: Sender<Mail>,
 }
 
 impl Routes {
@@ -177,11 +177,11 @@ impl Routes {
                     let _ = self.aggregate.send(mail);
                 }
                 Event::Stop(_) => {
-                    let _ = self.perturb.send(mail);
-                    let _ = self.plan.send(bytes);
+                    let _ = self.perturb.send(mail.clone());
+                    let _ = self.plan.send(mail);
                 }
                 Event::Progress(_) | Event::PlanResult(_) => {
-                    let _ = self.plan.send(bytes);
+                    let _ = self.plan.send(mail);
                 }
                 _ => {}
             }
@@ -275,7 +275,7 @@ pub fn run_in_process(
 
     let (perturb_tx, perturb_rx) = mpsc::channel();
     let (aggregate_tx, aggregate_rx) = mpsc::channel();
-    let (plan_tx, plan_rx) = mpsc::channel::<Bytes>();
+    let (plan_tx, plan_rx) = mpsc::channel::<Mail>();
     let mut worker_rx = Vec::new();
     let mut worker_tx = Vec::new();
     for _ in 0..workers {
@@ -384,13 +384,13 @@ pub fn run_in_process(
         let mut outcome = Err(RunError::Lost("aggregate"));
         loop {
             match plan_rx.recv_timeout(Duration::from_millis(100)) {
-                Ok(bytes) => {
-                    if let Ok(message) = decode(&bytes) {
-                        if let Event::Progress(p) = &message.event {
-                            on_progress(p);
-                        }
+                Ok(Mail::Shutdown) => break,
+                Ok(Mail::Message(shared)) => {
+                    let (message, bytes) = &*shared;
+                    if let Event::Progress(p) = &message.event {
+                        on_progress(p);
                     }
-                    plan.deliver(&bytes).map_err(plan_fail)?;
+                    plan.deliver_message(message, bytes).map_err(plan_fail)?;
                     if let Some(r) = plan.machine().result() {
                         outcome = Ok(r.clone());
                         break;

@@ -1,4 +1,5 @@
 //! Recording a run, then verifying, re-aggregating and explaining it.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 
 mod common;
 

@@ -1,4 +1,5 @@
 //! The in-process runner gives the planner's result, bit for bit.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 
 mod common;
 

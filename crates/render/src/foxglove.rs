@@ -2,12 +2,14 @@
 //!
 //! For an MCAP channel: schema name `foxglove.SceneUpdate`, schema encoding
 //! `jsonschema`, schema data [`FOXGLOVE_SCENE_UPDATE_SCHEMA`], message
-//! encoding `json`, one [`foxglove_scene_update`] value (serialised) per
-//! message. Open it in Foxglove's 3D panel, viewed from above: the polygon's
+//! encoding `json`, one [`foxglove_scene_update_json`] buffer per message
+//! ([`foxglove_scene_update`] is the same message as a `serde_json::Value`). Open it in Foxglove's 3D panel, viewed from above: the polygon's
 //! x and y are the scene's x and y (z = 0) in frame `world`.
 
 use pushgrasp_core::{ObjectModel, Perturbation, PlanReport, Point};
-use serde_json::{Value, json};
+use serde::Serialize;
+use serde::ser::{SerializeSeq, Serializer};
+use serde_json::Value;
 
 use crate::color::{Rgb, fixed, q_color};
 use crate::common::{
@@ -30,24 +32,31 @@ const LINE_STRIP: u8 = 0;
 const LINE_LOOP: u8 = 1;
 const LINE_LIST: u8 = 2;
 
-/// A `foxglove.SceneUpdate` showing `model` and, with a `report`, its plan.
+/// A `foxglove.SceneUpdate` showing `model` and, with a `report`, its plan,
+/// as a `serde_json::Value`: the message [`foxglove_scene_update_json`]
+/// writes, parsed. Prefer [`foxglove_scene_update_json`] for recording; this
+/// builds the whole `Value` tree (about ten times slower).
 ///
 /// Entities (ids `pushgrasp/...`): `part` (the nominal outline as a
 /// `LINE_LOOP`, the centre of mass as a cross with its one-sigma circle),
 /// `perturbations` (one faint `LINE_LOOP` per given perturbation),
 /// `approaches` (one `LINE_LIST` with a segment per candidate, from the
-/// contact point outward, length `Q / Q* * 0.25 D_max` and coloured by `Q`;
-/// without a report every segment has half that length and one colour),
-/// `gstar` (jaw 1 flush and jaw 2 at contact as `LINE_LOOP`s, its approach
-/// line and a `Q*` label; only with a report that has a `g*`) and `labels`
-/// (a summary text above the part).
+/// contact point outward, length `Q / Q* * 0.25 D_max` and coloured by `Q`
+/// through per-point `colors`, or through `color` alone when every candidate
+/// has the same colour; only with a report: with `report = None` the
+/// approach lines, and this entity, are omitted entirely, so a start-of-run
+/// scene holds just the part and its perturbations), `gstar` (jaw 1 flush
+/// and jaw 2 at contact as `LINE_LOOP`s, its approach line and a `Q*` label;
+/// only with a report that has a `g*`) and `labels` (a summary text above
+/// the part).
 ///
 /// `timestamp_ns` stamps every entity. `scale` multiplies every polygon
 /// coordinate: Foxglove's units are metres, so `scale = 0.001` shows a part
 /// drawn in millimetres at its true size (and a pixel-unit part at "1 px =
 /// 1 mm"). Line widths and text sizes are in screen pixels
 /// (`scale_invariant`), so they do not depend on `scale`. A non-positive or
-/// non-finite `scale` is taken as 1.
+/// non-finite `scale` is taken as 1. Colour components are rounded to four
+/// decimals (exact for 8-bit colours).
 ///
 /// Every array field of the schema is present (empty where unused).
 pub fn foxglove_scene_update(
@@ -57,22 +66,57 @@ pub fn foxglove_scene_update(
     timestamp_ns: u64,
     scale: f64,
 ) -> Value {
+    let scene = scene_update(model, report, perturbations, timestamp_ns, scale);
+    // Infallible: every map in the scene has string keys.
+    serde_json::to_value(&scene).unwrap_or(Value::Null)
+}
+
+/// The message of [`foxglove_scene_update`] (same arguments, same content),
+/// serialised straight to JSON bytes without building a `serde_json::Value`:
+/// the payload of one `foxglove.SceneUpdate` MCAP message (encoding `json`).
+///
+/// With `report = None` the scene has no approach lines (no
+/// `pushgrasp/approaches` entity): only the part, its centre of mass and
+/// the perturbations, and the summary label.
+pub fn foxglove_scene_update_json(
+    model: &ObjectModel,
+    report: Option<&PlanReport>,
+    perturbations: &[Perturbation],
+    timestamp_ns: u64,
+    scale: f64,
+) -> Vec<u8> {
+    let scene = scene_update(model, report, perturbations, timestamp_ns, scale);
+    let mut out = Vec::with_capacity(scene.size_hint());
+    // Writing into a Vec cannot fail, and every map has string keys.
+    if serde_json::to_writer(&mut out, &scene).is_err() {
+        out.clear();
+    }
+    out
+}
+
+fn scene_update(
+    model: &ObjectModel,
+    report: Option<&PlanReport>,
+    perturbations: &[Perturbation],
+    timestamp_ns: u64,
+    scale: f64,
+) -> SceneUpdate {
     let scale = if scale.is_finite() && scale > 0.0 {
         scale
     } else {
         1.0
     };
     let ctx = Ctx {
-        timestamp: json!({
-            "sec": timestamp_ns / 1_000_000_000,
-            "nsec": timestamp_ns % 1_000_000_000,
-        }),
+        timestamp: Time {
+            sec: timestamp_ns / 1_000_000_000,
+            nsec: (timestamp_ns % 1_000_000_000) as u32,
+        },
         scale,
     };
     let nominal = model.nominal.vertices();
     let d_max = diameter(nominal);
     let com = model.center_of_mass;
-    let mut entities = Vec::new();
+    let mut entities = Vec::with_capacity(5);
 
     // The part and its centre of mass.
     let arm = 0.03 * d_max;
@@ -82,10 +126,9 @@ pub fn foxglove_scene_update(
         Point::new(com.x, com.y - arm),
         Point::new(com.x, com.y + arm),
     ];
-    let mut part_lines = vec![
-        ctx.line(LINE_LOOP, nominal, fixed::PART_STROKE, 1.0, 2.5),
-        ctx.line(LINE_LIST, &cross, fixed::COM, 1.0, 2.0),
-    ];
+    let mut part_lines = Vec::with_capacity(3);
+    part_lines.push(ctx.line(LINE_LOOP, nominal, fixed::PART_STROKE, 1.0, 2.5));
+    part_lines.push(ctx.line(LINE_LIST, &cross, fixed::COM, 1.0, 2.0));
     if model.uncertainty.sigma_com > 0.0 {
         part_lines.push(ctx.line(
             LINE_LOOP,
@@ -99,17 +142,17 @@ pub fn foxglove_scene_update(
         "pushgrasp/part",
         part_lines,
         vec![],
-        &[
-            ("vertices", nominal.len().to_string()),
-            ("sigma_vertex", model.uncertainty.sigma_vertex.to_string()),
-            ("sigma_com", model.uncertainty.sigma_com.to_string()),
-            ("gripper_width", model.gripper_width.to_string()),
-            ("scale", scale.to_string()),
+        vec![
+            kv("vertices", nominal.len().to_string()),
+            kv("sigma_vertex", model.uncertainty.sigma_vertex.to_string()),
+            kv("sigma_com", model.uncertainty.sigma_com.to_string()),
+            kv("gripper_width", model.gripper_width.to_string()),
+            kv("scale", scale.to_string()),
         ],
     ));
 
     // Perturbations.
-    let faint: Vec<Value> = perturbations
+    let faint = perturbations
         .iter()
         .map(|p| ctx.line(LINE_LOOP, &p.vertices, fixed::PERTURBATION, 0.2, 1.0))
         .collect();
@@ -117,43 +160,44 @@ pub fn foxglove_scene_update(
         "pushgrasp/perturbations",
         faint,
         vec![],
-        &[("count", perturbations.len().to_string())],
+        vec![kv("count", perturbations.len().to_string())],
     ));
 
-    // Approach lines.
     let max_len = 0.25 * d_max;
     let tick = 0.012 * d_max;
     let grasps = model.candidates.grasps();
-    let mut points = Vec::with_capacity(2 * grasps.len());
-    let mut colours = Vec::with_capacity(2 * grasps.len());
-    for g in grasps {
-        let (q, q_star) = match report {
-            Some(r) => (r.grasps.get(g.index).map_or(0.0, |x| x.q), r.q_star),
-            None => (50.0, 100.0),
-        };
-        let (a, b) = approach_segment(g.point, g.direction, q, q_star, max_len, tick);
-        let colour = if report.is_some() && q > 0.0 {
-            q_color(q)
-        } else if report.is_some() {
-            Rgb::from_u8(0x8b, 0x95, 0xa1)
-        } else {
-            fixed::MUTED
-        };
-        points.extend([a, b]);
-        colours.extend([colour, colour]);
-    }
-    let mut approach = ctx.line(LINE_LIST, &points, fixed::MUTED, 1.0, 2.0);
-    approach["colors"] = Value::Array(colours.iter().map(|c| colour(*c, 1.0)).collect());
-    entities.push(ctx.entity(
-        "pushgrasp/approaches",
-        vec![approach],
-        vec![],
-        &[("candidates", grasps.len().to_string())],
-    ));
-
-    // g* with its jaws.
     let mut summary = format!("|G| = {}", grasps.len());
     if let Some(report) = report {
+        // Approach lines: one LINE_LIST, a segment per candidate.
+        let mut points = Vec::with_capacity(2 * grasps.len());
+        let mut colours = Vec::with_capacity(2 * grasps.len());
+        for g in grasps {
+            let q = report.grasps.get(g.index).map_or(0.0, |x| x.q);
+            let (a, b) = approach_segment(g.point, g.direction, q, report.q_star, max_len, tick);
+            let c = if q > 0.0 {
+                q_color(q)
+            } else {
+                Rgb::from_u8(0x8b, 0x95, 0xa1)
+            };
+            let c = Color::new(c, 1.0);
+            points.extend([ctx.point(a), ctx.point(b)]);
+            colours.extend([c, c]);
+        }
+        let mut approach = ctx.line(LINE_LIST, &[], fixed::MUTED, 1.0, 2.0);
+        approach.points = points;
+        match colours.first() {
+            // One colour for all: no per-point colours needed.
+            Some(&first) if colours.iter().all(|c| *c == first) => approach.color = first,
+            _ => approach.colors = colours,
+        }
+        entities.push(ctx.entity(
+            "pushgrasp/approaches",
+            vec![approach],
+            vec![],
+            vec![kv("candidates", grasps.len().to_string())],
+        ));
+
+        // g* with its jaws.
         summary.push_str(&format!(
             ", N = {}, Q* = {:.1}%",
             report.perturbations, report.q_star
@@ -162,7 +206,7 @@ pub fn foxglove_scene_update(
             && let Some(g) = grasps.get(best)
         {
             let jaw_t = 0.028 * d_max;
-            let mut lines = Vec::new();
+            let mut lines = Vec::with_capacity(3);
             let (a, b) = approach_segment(g.point, g.direction, 1.0, 1.0, max_len, tick);
             lines.push(ctx.line(LINE_STRIP, &[a, b], fixed::TEXT, 1.0, 4.0));
             if let Some(push) = &e.push {
@@ -194,7 +238,7 @@ pub fn foxglove_scene_update(
             let q = report.grasps.get(best).map_or(0.0, |x| x.q);
             let texts = vec![ctx.text(
                 label_at,
-                &format!("g* = {best}  Q* = {q:.1}%"),
+                format!("g* = {best}  Q* = {q:.1}%"),
                 fixed::TEXT,
                 15.0,
             )];
@@ -202,10 +246,10 @@ pub fn foxglove_scene_update(
                 "pushgrasp/gstar",
                 lines,
                 texts,
-                &[
-                    ("index", best.to_string()),
-                    ("q", q.to_string()),
-                    (
+                vec![
+                    kv("index", best.to_string()),
+                    kv("q", q.to_string()),
+                    kv(
                         "verdict_on_nominal",
                         crate::common::verdict_name(e.outcome.verdict),
                     ),
@@ -224,15 +268,196 @@ pub fn foxglove_scene_update(
     entities.push(ctx.entity(
         "pushgrasp/labels",
         vec![],
-        vec![ctx.text(at, &summary, fixed::TEXT, 16.0)],
-        &[],
+        vec![ctx.text(at, summary, fixed::TEXT, 16.0)],
+        vec![],
     ));
 
-    json!({ "deletions": [], "entities": entities })
+    SceneUpdate {
+        deletions: Empty,
+        entities,
+    }
+}
+
+// The message, field for field as in the vendored schema (every required
+// field, in the schema's order).
+
+/// `foxglove.SceneUpdate`.
+#[derive(Serialize)]
+struct SceneUpdate {
+    /// `foxglove.SceneEntityDeletion`s: none.
+    deletions: Empty,
+    entities: Vec<SceneEntity>,
+}
+
+/// `foxglove.SceneEntity`.
+#[derive(Serialize)]
+struct SceneEntity {
+    timestamp: Time,
+    frame_id: &'static str,
+    id: &'static str,
+    /// A `duration`; zero: until replaced.
+    lifetime: Time,
+    frame_locked: bool,
+    metadata: Vec<KeyValuePair>,
+    arrows: Empty,
+    cubes: Empty,
+    spheres: Empty,
+    cylinders: Empty,
+    lines: Vec<LinePrimitive>,
+    triangles: Empty,
+    texts: Vec<TextPrimitive>,
+    models: Empty,
+}
+
+/// `time` (and `duration`, which is never negative here).
+#[derive(Serialize, Clone, Copy)]
+struct Time {
+    sec: u64,
+    nsec: u32,
+}
+
+/// `foxglove.KeyValuePair`.
+#[derive(Serialize)]
+struct KeyValuePair {
+    key: &'static str,
+    value: String,
+}
+
+fn kv(key: &'static str, value: String) -> KeyValuePair {
+    KeyValuePair { key, value }
+}
+
+/// `foxglove.LinePrimitive`.
+#[derive(Serialize)]
+struct LinePrimitive {
+    #[serde(rename = "type")]
+    kind: u8,
+    pose: Pose,
+    thickness: f64,
+    scale_invariant: bool,
+    points: Vec<Point3>,
+    color: Color,
+    colors: Vec<Color>,
+    indices: Empty,
+}
+
+/// `foxglove.TextPrimitive`.
+#[derive(Serialize)]
+struct TextPrimitive {
+    pose: Pose,
+    billboard: bool,
+    font_size: f64,
+    scale_invariant: bool,
+    color: Color,
+    text: String,
+}
+
+/// `foxglove.Pose`.
+#[derive(Serialize)]
+struct Pose {
+    position: Vector3,
+    orientation: Quaternion,
+}
+
+/// `foxglove.Vector3`.
+#[derive(Serialize)]
+struct Vector3 {
+    x: f64,
+    y: f64,
+    z: f64,
+}
+
+/// `foxglove.Quaternion`.
+#[derive(Serialize)]
+struct Quaternion {
+    x: f64,
+    y: f64,
+    z: f64,
+    w: f64,
+}
+
+/// `foxglove.Point3`.
+#[derive(Serialize, Clone, Copy)]
+struct Point3 {
+    x: f64,
+    y: f64,
+    z: f64,
+}
+
+/// `foxglove.Color`.
+#[derive(Serialize, Clone, Copy, PartialEq)]
+struct Color {
+    r: f64,
+    g: f64,
+    b: f64,
+    a: f64,
+}
+
+/// An always-empty JSON array.
+#[derive(Clone, Copy)]
+struct Empty;
+
+impl Serialize for Empty {
+    fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.serialize_seq(Some(0))?.end()
+    }
+}
+
+impl Color {
+    /// `c` with `alpha`, components rounded to four decimals: exact for 8-bit
+    /// colours, and half as many bytes as the shortest round-trip form.
+    fn new(c: Rgb, alpha: f64) -> Color {
+        let q = |v: f64| {
+            let v = if v.is_finite() {
+                v.clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            (v * 1e4).round() / 1e4
+        };
+        Color {
+            r: q(c.r),
+            g: q(c.g),
+            b: q(c.b),
+            a: q(alpha),
+        }
+    }
+}
+
+impl Pose {
+    fn at(position: Point3) -> Pose {
+        Pose {
+            position: Vector3 {
+                x: position.x,
+                y: position.y,
+                z: position.z,
+            },
+            orientation: Quaternion {
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+                w: 1.0,
+            },
+        }
+    }
+}
+
+impl SceneUpdate {
+    /// About the serialised length in bytes (for the output buffer).
+    fn size_hint(&self) -> usize {
+        let mut n = 64;
+        for e in &self.entities {
+            n += 320 + 48 * e.metadata.len() + 240 * e.texts.len();
+            for l in &e.lines {
+                n += 240 + 60 * l.points.len() + 48 * l.colors.len();
+            }
+        }
+        n
+    }
 }
 
 struct Ctx {
-    timestamp: Value,
+    timestamp: Time,
     scale: f64,
 }
 
@@ -240,77 +465,75 @@ fn finite(v: f64) -> f64 {
     if v.is_finite() { v } else { 0.0 }
 }
 
-fn colour(c: Rgb, alpha: f64) -> Value {
-    json!({ "r": c.r, "g": c.g, "b": c.b, "a": alpha.clamp(0.0, 1.0) })
-}
-
-fn identity_pose() -> Value {
-    json!({
-        "position": { "x": 0.0, "y": 0.0, "z": 0.0 },
-        "orientation": { "x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0 },
-    })
-}
-
 impl Ctx {
-    fn point(&self, p: Point) -> Value {
-        json!({ "x": finite(p.x * self.scale), "y": finite(p.y * self.scale), "z": 0.0 })
+    fn point(&self, p: Point) -> Point3 {
+        Point3 {
+            x: finite(p.x * self.scale),
+            y: finite(p.y * self.scale),
+            z: 0.0,
+        }
     }
 
     /// A `foxglove.LinePrimitive`; `thickness` in screen pixels.
-    fn line(&self, kind: u8, points: &[Point], c: Rgb, alpha: f64, thickness: f64) -> Value {
-        json!({
-            "type": kind,
-            "pose": identity_pose(),
-            "thickness": thickness,
-            "scale_invariant": true,
-            "points": points.iter().map(|p| self.point(*p)).collect::<Vec<_>>(),
-            "color": colour(c, alpha),
-            "colors": [],
-            "indices": [],
-        })
+    fn line(
+        &self,
+        kind: u8,
+        points: &[Point],
+        c: Rgb,
+        alpha: f64,
+        thickness: f64,
+    ) -> LinePrimitive {
+        LinePrimitive {
+            kind,
+            pose: Pose::at(Point3 {
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+            }),
+            thickness,
+            scale_invariant: true,
+            points: points.iter().map(|p| self.point(*p)).collect(),
+            color: Color::new(c, alpha),
+            colors: Vec::new(),
+            indices: Empty,
+        }
     }
 
     /// A `foxglove.TextPrimitive` facing the camera; `size` in screen pixels.
-    fn text(&self, at: Point, text: &str, c: Rgb, size: f64) -> Value {
-        json!({
-            "pose": {
-                "position": self.point(at),
-                "orientation": { "x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0 },
-            },
-            "billboard": true,
-            "font_size": size,
-            "scale_invariant": true,
-            "color": colour(c, 1.0),
-            "text": text,
-        })
+    fn text(&self, at: Point, text: String, c: Rgb, size: f64) -> TextPrimitive {
+        TextPrimitive {
+            pose: Pose::at(self.point(at)),
+            billboard: true,
+            font_size: size,
+            scale_invariant: true,
+            color: Color::new(c, 1.0),
+            text,
+        }
     }
 
     /// A `foxglove.SceneEntity` with every array present.
     fn entity(
         &self,
-        id: &str,
-        lines: Vec<Value>,
-        texts: Vec<Value>,
-        metadata: &[(&str, String)],
-    ) -> Value {
-        json!({
-            "timestamp": self.timestamp.clone(),
-            "frame_id": FOXGLOVE_FRAME,
-            "id": id,
-            "lifetime": { "sec": 0, "nsec": 0 },
-            "frame_locked": false,
-            "metadata": metadata
-                .iter()
-                .map(|(k, v)| json!({ "key": k, "value": v }))
-                .collect::<Vec<_>>(),
-            "arrows": [],
-            "cubes": [],
-            "spheres": [],
-            "cylinders": [],
-            "lines": lines,
-            "triangles": [],
-            "texts": texts,
-            "models": [],
-        })
+        id: &'static str,
+        lines: Vec<LinePrimitive>,
+        texts: Vec<TextPrimitive>,
+        metadata: Vec<KeyValuePair>,
+    ) -> SceneEntity {
+        SceneEntity {
+            timestamp: self.timestamp,
+            frame_id: FOXGLOVE_FRAME,
+            id,
+            lifetime: Time { sec: 0, nsec: 0 },
+            frame_locked: false,
+            metadata,
+            arrows: Empty,
+            cubes: Empty,
+            spheres: Empty,
+            cylinders: Empty,
+            lines,
+            triangles: Empty,
+            texts,
+            models: Empty,
+        }
     }
 }

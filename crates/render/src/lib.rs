@@ -8,7 +8,7 @@
 //! | [`explanation_svg`] | one approach on one shape, step by step, for any verdict |
 //! | [`convergence_svg`] | `Q*(n)` against `n`, one curve per run, `g*`-stable points marked |
 //! | [`render_png`] | any of those SVGs as PNG (resvg / tiny-skia) |
-//! | [`foxglove_scene_update`] | a `foxglove.SceneUpdate` JSON message of a plan, for recordings |
+//! | [`foxglove_scene_update_json`] | a `foxglove.SceneUpdate` JSON message of a plan, for recordings (as a `serde_json::Value`: [`foxglove_scene_update`]) |
 //!
 //! SVGs are written as plain text, self-contained (no external references,
 //! no CSS), with stable `id`s and `class`es on the elements that matter (see
@@ -47,7 +47,7 @@ pub use convergence::{ConvergencePicture, Curve, convergence_svg, nice_ticks};
 pub use explain::{ExplanationPicture, explanation_svg};
 pub use foxglove::{
     FOXGLOVE_FRAME, FOXGLOVE_SCENE_UPDATE_SCHEMA, FOXGLOVE_SCENE_UPDATE_SCHEMA_NAME,
-    foxglove_scene_update,
+    foxglove_scene_update, foxglove_scene_update_json,
 };
 pub use plan::{PlanPicture, plan_svg};
 pub use png::{MAX_PNG_SIDE, RenderError, fonts_available, render_png};

@@ -1,11 +1,12 @@
 //! The Foxglove SceneUpdate message against the vendored JSON Schema.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 
 mod common;
 
 use common::planned;
 use pushgrasp_render::{
     FOXGLOVE_FRAME, FOXGLOVE_SCENE_UPDATE_SCHEMA, FOXGLOVE_SCENE_UPDATE_SCHEMA_NAME,
-    foxglove_scene_update,
+    foxglove_scene_update, foxglove_scene_update_json,
 };
 use serde_json::Value;
 
@@ -103,8 +104,15 @@ fn a_scene_without_a_report_validates_too() {
             .iter()
             .filter_map(|e| e["id"].as_str())
             .collect();
-        assert!(!ids.contains(&"pushgrasp/gstar"));
-        assert!(ids.contains(&"pushgrasp/approaches"));
+        // Without a report: no approach lines and no g*, just the part and the label.
+        assert_eq!(
+            ids,
+            [
+                "pushgrasp/part",
+                "pushgrasp/perturbations",
+                "pushgrasp/labels"
+            ]
+        );
         // A bad scale falls back to 1: coordinates are the polygon's own.
         let x = entity(&message, "pushgrasp/part")["lines"][0]["points"][0]["x"].as_f64();
         assert_eq!(x, Some(model.nominal.vertices()[0].x));
@@ -125,4 +133,75 @@ fn the_schema_check_rejects_a_broken_message() {
         .expect("object")
         .remove("frame_id");
     assert!(!validator.is_valid(&message));
+}
+
+/// `a` and `b` are the same JSON, floats equal to within a rounding of the
+/// last digit (JSON float parsing need not be exact).
+fn assert_same_json(a: &Value, b: &Value, path: &str) {
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            let kx: Vec<_> = x.keys().collect();
+            let ky: Vec<_> = y.keys().collect();
+            assert_eq!(kx, ky, "keys at {path}");
+            for (k, v) in x {
+                assert_same_json(v, &y[k], &format!("{path}/{k}"));
+            }
+        }
+        (Value::Array(x), Value::Array(y)) => {
+            assert_eq!(x.len(), y.len(), "length at {path}");
+            for (i, (v, w)) in x.iter().zip(y).enumerate() {
+                assert_same_json(v, w, &format!("{path}/{i}"));
+            }
+        }
+        (Value::Number(x), Value::Number(y)) if x.is_f64() || y.is_f64() => {
+            let (x, y) = (x.as_f64().expect("f64"), y.as_f64().expect("f64"));
+            assert!(
+                (x - y).abs() <= 1e-15 * x.abs().max(y.abs()),
+                "{x} != {y} at {path}"
+            );
+        }
+        _ => assert_eq!(a, b, "at {path}"),
+    }
+}
+
+#[test]
+fn the_json_bytes_are_the_value_message() {
+    let (model, report) = planned("l_bracket", 20);
+    let perturbations: Vec<_> = (0..12).map(|k| model.perturbation(k)).collect();
+    let ts = 1_700_000_123_456_789_012;
+    for (report, perturbations, scale) in [
+        (Some(&report), &perturbations[..], 0.001),
+        (Some(&report), &[][..], 1.0),
+        (None, &perturbations[..], 1.0),
+        (None, &[][..], f64::NAN),
+    ] {
+        let bytes = foxglove_scene_update_json(&model, report, perturbations, ts, scale);
+        let parsed: Value = serde_json::from_slice(&bytes).expect("the bytes are JSON");
+        let value = foxglove_scene_update(&model, report, perturbations, ts, scale);
+        assert_same_json(&parsed, &value, "");
+        assert_valid(&parsed);
+        // The typed structs write no non-finite numbers (they would be `null`).
+        assert!(!String::from_utf8_lossy(&bytes).contains("null"));
+    }
+}
+
+#[test]
+fn approach_colours_follow_q() {
+    let (model, report) = planned("l_bracket", 20);
+    let message = foxglove_scene_update(&model, Some(&report), &[], 0, 1.0);
+    let line = &entity(&message, "pushgrasp/approaches")["lines"][0];
+    let colors = line["colors"].as_array().expect("colors");
+    let best = report.best.expect("a g*");
+    let max_q = report.grasps.iter().map(|g| g.q).fold(0.0, f64::max);
+    assert_eq!(max_q, report.grasps[best].q);
+    // Each segment is one colour; the best candidate's colour is the top of
+    // the Q ramp at Q*.
+    for pair in colors.chunks(2) {
+        assert_eq!(pair[0], pair[1]);
+    }
+    let top = pushgrasp_render::q_color(report.q_star);
+    let c = &colors[2 * best];
+    assert!((c["r"].as_f64().expect("r") - top.r).abs() < 1e-4, "{c}");
+    assert!((c["g"].as_f64().expect("g") - top.g).abs() < 1e-4, "{c}");
+    assert!((c["b"].as_f64().expect("b") - top.b).abs() < 1e-4, "{c}");
 }

@@ -1,4 +1,5 @@
 //! The pictures: structure (ids, classes, counts), validity, and PNG output.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 
 mod common;
 

@@ -1,4 +1,5 @@
 //! Checks on the embedded part library.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 
 use pushgrasp_shapes::{
     DEFAULT_SHAPE, ShapeFile, all_builtins, builtin, builtin_json, builtin_names,

@@ -1,4 +1,5 @@
 //! Parsing and structural checks of the shape file format.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 
 use pushgrasp_shapes::{DEFAULT_NAME, ShapeError, ShapeFile};
 

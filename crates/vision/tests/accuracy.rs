@@ -22,6 +22,7 @@
 //! * the silhouette's area centroid is within [`CENTROID_PX`] of the drawn
 //!   polygon's area centroid;
 //! * the polarity is detected.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 
 mod common;
 

@@ -27,6 +27,7 @@
 //! vertex nearest the source's first vertex: when both have the same number
 //! of vertices, perturbation `k` then moves corresponding vertices by the
 //! same offsets (common random numbers).
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 
 mod common;
 

@@ -8,6 +8,7 @@
 //! Every built-in part at four poses (0, 17, 33 and -8 degrees, alternately
 //! dark on light with a linear ramp and light on dark with vignetting) and
 //! eight noise seeds: 448 photos of 512 x 512 pixels.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 
 mod common;
 

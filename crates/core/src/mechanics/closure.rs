@@ -218,7 +218,8 @@ pub fn close_jaw_two(
 impl JawTwoContact {
     /// The verdict: `Ok` with the index of the first passing check.
     pub fn verdict(&self, tolerance: f64) -> Result<usize, ClosureFailure> {
-        if !(self.height > tolerance) {
+        // Written so that a NaN height also fails.
+        if self.height.is_nan() || self.height <= tolerance {
             return Err(ClosureFailure::NothingBetweenJaws);
         }
         self.checks

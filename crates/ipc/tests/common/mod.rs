@@ -1,5 +1,6 @@
 //! Shared helpers of the integration tests: per-test domains that clean up after themselves,
 //! bounded polling, and child processes started by re-executing the test binary.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 #![allow(dead_code)]
 
 use std::io::{BufRead, BufReader};

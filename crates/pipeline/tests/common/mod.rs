@@ -1,4 +1,5 @@
 //! Shared helpers for the pipeline tests.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 #![allow(dead_code)]
 
 use std::sync::Arc;

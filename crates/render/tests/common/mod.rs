@@ -1,5 +1,5 @@
 //! Test inputs: built-in parts, planned with few perturbations, and SVG checks.
-
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 #![allow(dead_code)]
 
 use pushgrasp_core::{ObjectModel, PlanParams, PlanReport, Point, plan};

@@ -1,5 +1,6 @@
 //! Shared helpers of the integration tests: rendering built-in parts and
 //! comparing outlines and grasps.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 #![allow(dead_code)]
 
 use pushgrasp_core::geometry::point_segment_distance;
