@@ -3,8 +3,9 @@
 //! For an MCAP channel: schema name `foxglove.SceneUpdate`, schema encoding
 //! `jsonschema`, schema data [`FOXGLOVE_SCENE_UPDATE_SCHEMA`], message
 //! encoding `json`, one [`foxglove_scene_update_json`] buffer per message
-//! ([`foxglove_scene_update`] is the same message as a `serde_json::Value`). Open it in Foxglove's 3D panel, viewed from above: the polygon's
-//! x and y are the scene's x and y (z = 0) in frame `world`.
+//! ([`foxglove_scene_update`] is the same message as a `serde_json::Value`).
+//! Open it in Foxglove's 3D panel, viewed from above: the polygon's x and y
+//! are the scene's x and y (z = 0) in frame `world`.
 
 use pushgrasp_core::{ObjectModel, Perturbation, PlanReport, Point};
 use serde::Serialize;
@@ -35,7 +36,7 @@ const LINE_LIST: u8 = 2;
 /// A `foxglove.SceneUpdate` showing `model` and, with a `report`, its plan,
 /// as a `serde_json::Value`: the message [`foxglove_scene_update_json`]
 /// writes, parsed. Prefer [`foxglove_scene_update_json`] for recording; this
-/// builds the whole `Value` tree (about ten times slower).
+/// builds the whole `Value` tree (several times slower).
 ///
 /// Entities (ids `pushgrasp/...`): `part` (the nominal outline as a
 /// `LINE_LOOP`, the centre of mass as a cross with its one-sigma circle),
@@ -87,11 +88,63 @@ pub fn foxglove_scene_update_json(
 ) -> Vec<u8> {
     let scene = scene_update(model, report, perturbations, timestamp_ns, scale);
     let mut out = Vec::with_capacity(scene.size_hint());
+    let mut serializer = serde_json::Serializer::with_formatter(&mut out, ShortNumbers);
     // Writing into a Vec cannot fail, and every map has string keys.
-    if serde_json::to_writer(&mut out, &scene).is_err() {
+    if scene.serialize(&mut serializer).is_err() {
         out.clear();
     }
     out
+}
+
+/// serde_json's compact formatter, with a fast path for the two kinds of
+/// numbers most of a scene is made of: integral values (`z`, alphas,
+/// orientations) and colour components, which [`Color::new`] rounds to four
+/// decimals. Both are written exactly (parsing gives back the same `f64`)
+/// and as serde_json writes them, without the general shortest-round-trip
+/// algorithm; every other number goes through serde_json's own.
+struct ShortNumbers;
+
+impl serde_json::ser::Formatter for ShortNumbers {
+    #[inline]
+    fn write_f64<W: ?Sized + std::io::Write>(&mut self, w: &mut W, v: f64) -> std::io::Result<()> {
+        if v > 0.0 && v < 1.0 {
+            // k / 10^4 is the double nearest that decimal, so "0.dddd" reads back as v.
+            let k = (v * 1e4).round();
+            if k / 1e4 == v {
+                let mut digits = k as u32;
+                let mut buf = *b"0.0000";
+                for slot in buf[2..].iter_mut().rev() {
+                    *slot = b'0' + (digits % 10) as u8;
+                    digits /= 10;
+                }
+                let mut len = buf.len();
+                while buf[len - 1] == b'0' {
+                    len -= 1;
+                }
+                return w.write_all(&buf[..len]);
+            }
+        } else if v.trunc() == v && v.abs() < 1e15 && !(v == 0.0 && v.is_sign_negative()) {
+            // An integer below 10^15 reads back exactly; serde_json writes it as "N.0".
+            let mut buf = [0u8; 20];
+            let mut at = buf.len() - 2;
+            buf[at..].copy_from_slice(b".0");
+            let mut n = v.abs() as u64;
+            loop {
+                at -= 1;
+                buf[at] = b'0' + (n % 10) as u8;
+                n /= 10;
+                if n == 0 {
+                    break;
+                }
+            }
+            if v < 0.0 {
+                at -= 1;
+                buf[at] = b'-';
+            }
+            return w.write_all(&buf[at..]);
+        }
+        serde_json::ser::CompactFormatter.write_f64(w, v)
+    }
 }
 
 fn scene_update(
@@ -405,7 +458,7 @@ impl Serialize for Empty {
 
 impl Color {
     /// `c` with `alpha`, components rounded to four decimals: exact for 8-bit
-    /// colours, and half as many bytes as the shortest round-trip form.
+    /// colours, and shorter (and faster to write) than full precision.
     fn new(c: Rgb, alpha: f64) -> Color {
         let q = |v: f64| {
             let v = if v.is_finite() {
@@ -534,6 +587,88 @@ impl Ctx {
             triangles: Empty,
             texts,
             models: Empty,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn short(v: f64) -> String {
+        let mut out = Vec::new();
+        let mut ser = serde_json::Serializer::with_formatter(&mut out, ShortNumbers);
+        v.serialize(&mut ser)
+            .map_or_else(|e| e.to_string(), |()| String::from_utf8_lossy(&out).into())
+    }
+
+    #[test]
+    fn short_numbers_read_back_exactly_and_match_serde_json() {
+        let mut values = vec![
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            0.5,
+            0.1,
+            0.0001,
+            0.9999,
+            1e-4,
+            300.0,
+            -42.0,
+            1e14,
+            1e15,
+            1e16,
+            123.456,
+            0.123456,
+            2.5e-7,
+            1e300,
+            -1e-300,
+            f64::MIN_POSITIVE,
+        ];
+        values.extend((0..=10_000).map(|k| k as f64 / 1e4));
+        values.extend((-2000..2000).map(|k| k as f64 * 0.37));
+        for c in [fixed::PART_STROKE, fixed::COM, fixed::TEXT, q_color(37.5)] {
+            let c = Color::new(c, 0.2);
+            values.extend([c.r, c.g, c.b, c.a]);
+        }
+        for v in values {
+            let s = short(v);
+            let back: f64 = s.parse().unwrap_or(f64::NAN);
+            assert_eq!(back.to_bits(), v.to_bits(), "{v} written as {s}");
+            let theirs = serde_json::to_string(&v).unwrap_or_default();
+            let theirs_back: f64 = theirs.parse().unwrap_or(f64::NAN);
+            assert_eq!(back.to_bits(), theirs_back.to_bits(), "{s} vs {theirs}");
+            assert_eq!(s, theirs, "{v}");
+        }
+        assert_eq!(short(0.0), "0.0");
+        assert_eq!(short(-3.0), "-3.0");
+        assert_eq!(short(0.25), "0.25");
+        assert_eq!(short(0.0001), "0.0001");
+        assert_eq!(short(f64::NAN), "null");
+    }
+
+    #[test]
+    fn the_fast_formatter_writes_the_bytes_serde_json_writes() {
+        let shape = pushgrasp_shapes::builtin("l_bracket").expect("built-in part");
+        let vertices: Vec<Point> = shape
+            .vertices
+            .iter()
+            .map(|&[x, y]| Point::new(x, y))
+            .collect();
+        let params = pushgrasp_core::PlanParams {
+            perturbations: 10,
+            ..pushgrasp_core::PlanParams::default()
+        };
+        let com = shape.center_of_mass.map(|[x, y]| Point::new(x, y));
+        let model = ObjectModel::build(&vertices, com, params).expect("valid part");
+        let report = pushgrasp_core::plan(&model);
+        let perturbations: Vec<_> = (0..5).map(|k| model.perturbation(k)).collect();
+        for (report, scale) in [(Some(&report), 1.0), (Some(&report), 0.001), (None, 1.0)] {
+            let fast = foxglove_scene_update_json(&model, report, &perturbations, 12345, scale);
+            let scene = scene_update(&model, report, &perturbations, 12345, scale);
+            let plain = serde_json::to_vec(&scene).expect("serialisable");
+            assert!(fast == plain, "the fast formatter changed the bytes");
         }
     }
 }
