@@ -16,12 +16,19 @@ use crate::exit::InputError;
 #[derive(Debug, Clone, Args)]
 pub struct ShapeArgs {
     /// A built-in part (see `pushgrasp shapes`). Default: the built-in l_bracket.
-    #[arg(long, value_name = "NAME", conflicts_with = "polygon")]
+    #[arg(long, value_name = "NAME", conflicts_with_all = ["polygon", "image"])]
     pub shape: Option<String>,
 
     /// A polygon file in the shape JSON format (see README, "Shape files").
-    #[arg(long, value_name = "FILE")]
+    #[arg(long, value_name = "FILE", conflicts_with = "image")]
     pub polygon: Option<PathBuf>,
+
+    /// A photo (PNG or JPEG) of the part on a plain surface; its outline is contoured.
+    #[arg(long, value_name = "FILE")]
+    pub image: Option<PathBuf>,
+
+    #[command(flatten)]
+    pub vision: crate::image::VisionArgs,
 
     /// Nominal centre of mass `X,Y` (default: the file's, else the area centroid).
     #[arg(long, value_name = "X,Y", value_parser = parse_point, allow_hyphen_values = true)]
@@ -39,6 +46,16 @@ pub struct LoadedShape {
 impl ShapeArgs {
     /// Loads the chosen built-in or file.
     pub fn load(&self) -> Result<LoadedShape> {
+        if let Some(path) = &self.image {
+            let outline = self.vision.contour(path, self.com)?;
+            let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or("image");
+            let file = outline.shape_file(stem);
+            return Ok(LoadedShape {
+                vertices: outline.nominal.vertices().to_vec(),
+                center_of_mass: Some(outline.center_of_mass),
+                file,
+            });
+        }
         let file = match (&self.shape, &self.polygon) {
             (_, Some(path)) => ShapeFile::load(path)
                 .map_err(|e| InputError(format!("{e}")))
@@ -67,6 +84,27 @@ impl ShapeArgs {
             center_of_mass,
         })
     }
+}
+
+/// Loads built-in part `name` with its own centre of mass.
+pub fn load_builtin(name: &str) -> Result<LoadedShape> {
+    let file = pushgrasp_shapes::builtin(name).ok_or_else(|| {
+        InputError(format!(
+            "unknown built-in shape `{name}`; available: {}",
+            pushgrasp_shapes::builtin_names().join(", ")
+        ))
+    })?;
+    let vertices = file
+        .vertices
+        .iter()
+        .map(|&[x, y]| Point::new(x, y))
+        .collect();
+    let center_of_mass = file.center_of_mass.map(|[x, y]| Point::new(x, y));
+    Ok(LoadedShape {
+        file,
+        vertices,
+        center_of_mass,
+    })
 }
 
 /// Planner parameters. Defaults are the paper's section V settings.

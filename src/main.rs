@@ -3,6 +3,7 @@
 mod args;
 mod commands;
 mod exit;
+mod image;
 mod pictures;
 mod report;
 mod run;
@@ -43,6 +44,8 @@ enum Command {
     Replay(commands::replay::ReplayArgs),
     /// Inspect, print or recover an MCAP log file.
     Log(commands::log::LogArgs),
+    /// Contour a photo of a part into its outline (shape file).
+    Contour(image::ContourArgs),
 }
 
 fn main() {
@@ -56,6 +59,7 @@ fn main() {
         Command::Bench(a) => commands::bench::run(a),
         Command::Replay(a) => commands::replay::run(a),
         Command::Log(a) => commands::log::run(a),
+        Command::Contour(a) => image::run_contour(a),
     };
     match result {
         Ok(()) => std::process::exit(exit::OK),

@@ -9,7 +9,7 @@ use std::time::Instant;
 use anyhow::Result;
 use clap::Args;
 
-use crate::args::{PlannerArgs, ShapeArgs, build_model, with_threads};
+use crate::args::{PlannerArgs, build_model, with_threads};
 
 #[derive(Debug, Args)]
 pub struct BenchArgs {
@@ -71,12 +71,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     };
     let mut measurements = Vec::new();
     for name in &names {
-        let shape = ShapeArgs {
-            shape: Some(name.clone()),
-            polygon: None,
-            com: None,
-        }
-        .load()?;
+        let shape = crate::args::load_builtin(name)?;
         let model = build_model(&shape, args.planner.params())?;
         for &threads in &args.threads {
             let mut times: Vec<f64> = with_threads(threads, || {
@@ -176,12 +171,7 @@ fn run_pipeline(args: &BenchArgs) -> Result<()> {
     let mut rows = Vec::new();
     let (mut total_direct, mut total_plain, mut total_recorded) = (0.0, 0.0, 0.0);
     for name in builtin_names(args) {
-        let shape = ShapeArgs {
-            shape: Some(name.clone()),
-            polygon: None,
-            com: None,
-        }
-        .load()?;
+        let shape = crate::args::load_builtin(&name)?;
         let params = args.planner.params();
         let model = build_model(&shape, params.clone())?;
         let request = PlanRequest {

@@ -68,14 +68,7 @@ pub fn run(args: &SweepArgs) -> Result<()> {
     let shapes = if args.all {
         pushgrasp_shapes::builtin_names()
             .iter()
-            .map(|name| {
-                crate::args::ShapeArgs {
-                    shape: Some(name.to_string()),
-                    polygon: None,
-                    com: None,
-                }
-                .load()
-            })
+            .map(|name| crate::args::load_builtin(name))
             .collect::<Result<Vec<_>>>()?
     } else {
         vec![args.shape.load()?]

@@ -1,7 +1,7 @@
 //! The event bodies, one type per schema.
 
 use pushgrasp_core::mechanics::part::ShapeValidity;
-use pushgrasp_core::mechanics::{Outcome, Verdict};
+use pushgrasp_core::mechanics::{NO_EDGE, Outcome, Verdict};
 use pushgrasp_core::{
     CandidateGrasp, CandidateSet, ModelError, Perturbation, PlanParams, PlanReport, Point,
     Uncertainty,
@@ -64,11 +64,82 @@ pub struct ObjectModel {
     pub nominal: Vec<[f64; 2]>,
     pub coarse: Vec<[f64; 2]>,
     pub center_of_mass: [f64; 2],
-    pub candidates: Vec<CandidateGrasp>,
+    pub candidates: CandidateTable,
     pub contact_points: u64,
     pub occluded: u64,
     pub uncertainty: Uncertainty,
     pub gripper_width: f64,
+}
+
+/// The candidate grasps, column by column (index `i` of every array is grasp `i`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct CandidateTable {
+    /// Nominal contact point on `S_0`.
+    pub points: Vec<[f64; 2]>,
+    /// The `S_0` edge holding the point.
+    pub edges: Vec<u32>,
+    /// Index of the nominal contact point.
+    pub contact_indices: Vec<u32>,
+    /// Index into the approach-angle set.
+    pub angle_indices: Vec<u32>,
+    /// Approach angle in radians, counter-clockwise from the inward normal.
+    pub approach_angles: Vec<f64>,
+    /// Unit approach direction.
+    pub directions: Vec<[f64; 2]>,
+}
+
+impl CandidateTable {
+    pub fn from_grasps(grasps: &[CandidateGrasp]) -> CandidateTable {
+        CandidateTable {
+            points: grasps.iter().map(|g| xy(&g.point)).collect(),
+            edges: grasps.iter().map(|g| g.edge as u32).collect(),
+            contact_indices: grasps.iter().map(|g| g.contact_index as u32).collect(),
+            angle_indices: grasps.iter().map(|g| g.angle_index as u32).collect(),
+            approach_angles: grasps.iter().map(|g| g.approach_angle).collect(),
+            directions: grasps
+                .iter()
+                .map(|g| [g.direction.x, g.direction.y])
+                .collect(),
+        }
+    }
+
+    /// Number of candidates (the shortest column, should they disagree).
+    pub fn len(&self) -> usize {
+        [
+            self.points.len(),
+            self.edges.len(),
+            self.contact_indices.len(),
+            self.angle_indices.len(),
+            self.approach_angles.len(),
+            self.directions.len(),
+        ]
+        .into_iter()
+        .min()
+        .unwrap_or(0)
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The grasps, in index order.
+    pub fn grasps(&self) -> Vec<CandidateGrasp> {
+        (0..self.len())
+            .map(|i| CandidateGrasp {
+                index: i,
+                point: Point::new(self.points[i][0], self.points[i][1]),
+                edge: self.edges[i] as usize,
+                contact_index: self.contact_indices[i] as usize,
+                angle_index: self.angle_indices[i] as usize,
+                approach_angle: self.approach_angles[i],
+                direction: pushgrasp_core::Vector::new(
+                    self.directions[i][0],
+                    self.directions[i][1],
+                ),
+            })
+            .collect()
+    }
 }
 
 fn xy(p: &Point) -> [f64; 2] {
@@ -95,7 +166,7 @@ impl ObjectModel {
             nominal: model.nominal.vertices().iter().map(xy).collect(),
             coarse: model.coarse.vertices().iter().map(xy).collect(),
             center_of_mass: xy(&model.center_of_mass),
-            candidates: model.candidates.grasps().to_vec(),
+            candidates: CandidateTable::from_grasps(model.candidates.grasps()),
             contact_points: model.candidates.contact_points() as u64,
             occluded: model.candidates.occluded() as u64,
             uncertainty: model.uncertainty,
@@ -132,7 +203,7 @@ impl ObjectModel {
             &points(&self.coarse),
             Point::new(self.center_of_mass[0], self.center_of_mass[1]),
             CandidateSet::from_parts(
-                self.candidates.clone(),
+                self.candidates.grasps(),
                 self.contact_points as usize,
                 self.occluded as usize,
             ),
@@ -192,8 +263,8 @@ pub struct EvalResult {
     #[serde(with = "serde_bytes")]
     #[schemars(with = "String", extend("contentEncoding" = "base64"))]
     pub verdicts: Vec<u8>,
-    /// Aligned edge per evaluated candidate, two bytes each, little-endian
-    /// (65535: none). A CBOR byte string; base64 in JSON.
+    /// Aligned edge per evaluated candidate, one byte each: 255 means none,
+    /// 254 means edge 254 or higher. A CBOR byte string; base64 in JSON.
     #[serde(with = "serde_bytes")]
     #[schemars(with = "String", extend("contentEncoding" = "base64"))]
     pub aligned_edges: Vec<u8>,
@@ -202,15 +273,20 @@ pub struct EvalResult {
 }
 
 impl EvalResult {
-    /// The aligned edge recorded for the `i`-th evaluated candidate.
+    /// The aligned edge recorded for the `i`-th evaluated candidate
+    /// (`NO_EDGE` for none; edges from 254 up are all recorded as 254).
     pub fn aligned_edge(&self, i: usize) -> Option<u16> {
-        let b = self.aligned_edges.get(2 * i..2 * i + 2)?;
-        Some(u16::from_le_bytes([b[0], b[1]]))
+        self.aligned_edges.get(i).map(|&e| match e {
+            Self::NO_EDGE_BYTE => NO_EDGE,
+            e => u16::from(e),
+        })
     }
+
+    const NO_EDGE_BYTE: u8 = 255;
 
     /// The outcomes carried, or `None` if a code is unknown or the arrays disagree.
     pub fn outcomes(&self) -> Option<Vec<Outcome>> {
-        if 2 * self.verdicts.len() != self.aligned_edges.len() {
+        if self.verdicts.len() != self.aligned_edges.len() {
             return None;
         }
         self.verdicts
@@ -230,7 +306,10 @@ impl EvalResult {
         let verdicts = outcomes.iter().map(|o| o.verdict.code()).collect();
         let edges = outcomes
             .iter()
-            .flat_map(|o| o.aligned_edge.to_le_bytes())
+            .map(|o| match o.aligned_edge {
+                NO_EDGE => Self::NO_EDGE_BYTE,
+                e => e.min(254) as u8,
+            })
             .collect();
         (verdicts, edges)
     }

@@ -252,7 +252,8 @@ fn log_scene(
     let shown = SCENE_PERTURBATIONS.min(model.params.perturbations as u64);
     let perturbations: Vec<_> = (0..shown).map(|k| model.perturbation(k)).collect();
     let now = pushgrasp_log::now_ns().unwrap_or(0);
-    let scene = pushgrasp_render::foxglove_scene_update_json(model, report, &perturbations, now, 1.0);
+    let scene =
+        pushgrasp_render::foxglove_scene_update_json(model, report, &perturbations, now, 1.0);
     recorder.log_json(
         "viz",
         pushgrasp_render::FOXGLOVE_SCENE_UPDATE_SCHEMA_NAME,

@@ -1,0 +1,137 @@
+//! `--image FILE`: contouring a photo of the part (the contour stage's input).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use clap::Args;
+use pushgrasp_core::Point;
+use pushgrasp_vision::{ContourOptions, PartOutline, Pick, Polarity, Threshold};
+
+use crate::exit::InputError;
+
+/// How a photo is turned into an outline. Used with `--image`.
+#[derive(Debug, Clone, Args)]
+#[command(next_help_heading = "Image contouring (with --image)")]
+pub struct VisionArgs {
+    /// Grey-level threshold: `otsu` (automatic) or a level 0-255.
+    #[arg(long, default_value = "otsu", value_name = "T")]
+    pub threshold: Threshold,
+
+    /// Which side of the threshold is the part: `auto`, `dark` (on a light
+    /// surface, as on a whiteboard) or `light` (on a dark surface).
+    #[arg(long, default_value = "auto", value_name = "P")]
+    pub polarity: Polarity,
+
+    /// When several parts of similar size are seen: `unique` (an error naming
+    /// them) or `largest`.
+    #[arg(long, default_value = "unique", value_name = "P")]
+    pub pick: Pick,
+
+    /// Millimetres per pixel: report the outline and results in millimetres.
+    #[arg(long, value_name = "MM_PER_PX")]
+    pub scale: Option<f64>,
+
+    /// d_I for images: filtering of the traced outline (fraction of R_max).
+    #[arg(long, default_value_t = 0.002, value_name = "F")]
+    pub image_di: f64,
+
+    /// Remove blobs smaller than this fraction of the largest one.
+    #[arg(long, default_value_t = 0.02, value_name = "F")]
+    pub min_blob: f64,
+}
+
+impl VisionArgs {
+    fn options(&self, com: Option<Point>) -> ContourOptions {
+        let mut o = ContourOptions::default();
+        o.threshold = self.threshold;
+        o.polarity = self.polarity;
+        o.pick = self.pick;
+        o.scale = self.scale;
+        o.input_filter = self.image_di;
+        o.min_blob_fraction = self.min_blob;
+        o.center_of_mass = com.map(|p| [p.x, p.y]);
+        o
+    }
+
+    /// Contours the image at `path`.
+    pub fn contour(&self, path: &Path, com: Option<Point>) -> Result<PartOutline> {
+        pushgrasp_vision::contour_file(path, &self.options(com))
+            .map_err(|e| InputError(e.to_string()))
+            .with_context(|| format!("contouring {}", path.display()))
+    }
+}
+
+/// `pushgrasp contour`: photo in, outline out.
+#[derive(Debug, Args)]
+pub struct ContourArgs {
+    /// The photo (PNG or JPEG).
+    #[arg(long, value_name = "FILE")]
+    pub image: PathBuf,
+
+    /// Nominal centre of mass `X,Y` in output units (default: the silhouette's area centroid).
+    #[arg(long, value_name = "X,Y", value_parser = crate::args::parse_point, allow_hyphen_values = true)]
+    pub com: Option<Point>,
+
+    #[command(flatten)]
+    pub vision: VisionArgs,
+
+    /// Write the outline as a shape file (usable with `--polygon`).
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+
+    /// Print every contouring figure as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run_contour(args: &ContourArgs) -> Result<()> {
+    let outline = args.vision.contour(&args.image, args.com)?;
+    let stem = args
+        .image
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("image");
+    if let Some(out) = &args.out {
+        let file = outline.shape_file(stem);
+        std::fs::write(out, file.to_json_pretty())
+            .with_context(|| format!("writing {}", out.display()))?;
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&outline)?);
+    } else {
+        println!(
+            "{}: {}x{} px, threshold {} ({:?}), part {:?}: area {:.0} px ({:.1} {u}^2)",
+            args.image.display(),
+            outline.image_width,
+            outline.image_height,
+            outline.threshold,
+            outline.threshold_mode,
+            outline.polarity,
+            outline.area_px,
+            outline.area,
+            u = outline.units
+        );
+        println!(
+            "outline: {} traced points -> S_I {} vertices -> S_0 {} vertices; centre of mass ({:.2}, {:.2}) {}",
+            outline.traced_points,
+            outline.input.len(),
+            outline.nominal.len(),
+            outline.center_of_mass.x,
+            outline.center_of_mass.y,
+            outline.units
+        );
+        println!(
+            "cleanup: {} small blobs removed, {} holes filled",
+            outline.blobs_removed,
+            if outline.holes_filled {
+                outline.holes
+            } else {
+                0
+            }
+        );
+        if let Some(out) = &args.out {
+            println!("wrote {}", out.display());
+        }
+    }
+    Ok(())
+}
