@@ -86,13 +86,14 @@ impl<M: StageMachine> StageHost<M> {
         let events = self.machine.handle(message)?;
         let outgoing = self.send(events)?;
         if let Some(r) = &mut self.recorder {
-            // A batch handled or a milestone reached: end the chunk so a crash loses little.
+            // A batch handled or the run decided: end the chunk so a crash loses little
+            // (otherwise the writer flushes at least once a second).
             let milestone = matches!(
                 message.event,
                 Event::PerturbationBatch(_) | Event::WorkRequest(_)
             ) || outgoing
                 .iter()
-                .any(|o| matches!(o.event, Event::Progress(_) | Event::PlanResult(_)));
+                .any(|o| matches!(o.event, Event::Stop(_) | Event::PlanResult(_)));
             if milestone {
                 r.flush()?;
             } else {
