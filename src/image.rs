@@ -42,15 +42,16 @@ pub struct VisionArgs {
 
 impl VisionArgs {
     fn options(&self, com: Option<Point>) -> ContourOptions {
-        let mut o = ContourOptions::default();
-        o.threshold = self.threshold;
-        o.polarity = self.polarity;
-        o.pick = self.pick;
-        o.scale = self.scale;
-        o.input_filter = self.image_di;
-        o.min_blob_fraction = self.min_blob;
-        o.center_of_mass = com.map(|p| [p.x, p.y]);
-        o
+        ContourOptions {
+            threshold: self.threshold,
+            polarity: self.polarity,
+            pick: self.pick,
+            scale: self.scale,
+            input_filter: self.image_di,
+            min_blob_fraction: self.min_blob,
+            center_of_mass: com.map(|p| [p.x, p.y]),
+            ..ContourOptions::default()
+        }
     }
 
     /// Contours the image at `path`.
