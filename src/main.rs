@@ -46,6 +46,9 @@ enum Command {
     Log(commands::log::LogArgs),
     /// Contour a photo of a part into its outline (shape file).
     Contour(image::ContourArgs),
+    /// Run one pipeline stage as its own process (started by `plan`).
+    #[command(hide = true)]
+    Stage(commands::stage::StageArgs),
 }
 
 fn main() {
@@ -60,6 +63,7 @@ fn main() {
         Command::Replay(a) => commands::replay::run(a),
         Command::Log(a) => commands::log::run(a),
         Command::Contour(a) => image::run_contour(a),
+        Command::Stage(a) => commands::stage::run(a),
     };
     match result {
         Ok(()) => std::process::exit(exit::OK),

@@ -7,4 +7,5 @@ pub mod log;
 pub mod plan;
 pub mod replay;
 pub mod shapes;
+pub mod stage;
 pub mod sweep;

@@ -6,9 +6,12 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use pushgrasp_events::{PlanRequest, ShapeInput};
+use pushgrasp_ipc::{IpcConfig, Prefix};
 use pushgrasp_pipeline::{RunConfig, RunError, run_in_process};
+use pushgrasp_processes::{SupervisorConfig, supervise};
+use std::time::Duration;
 
-use crate::args::{PlannerArgs, ShapeArgs, build_model};
+use crate::args::{PlannerArgs, ShapeArgs, build_model, input_error};
 use crate::pictures::PictureArgs;
 use crate::report::PlanDocument;
 use crate::run::{ProgressView, cancel_on_signals, new_run_id, record_dir, run_info};
@@ -21,9 +24,23 @@ pub struct PlanArgs {
     #[command(flatten)]
     pub planner: PlannerArgs,
 
-    /// Worker threads (0: one per core).
-    #[arg(long, default_value_t = 0)]
-    pub threads: usize,
+    /// Evaluation workers: worker processes, or threads with --in-process (0: one per core).
+    #[arg(long, alias = "threads", default_value_t = 0)]
+    pub workers: usize,
+
+    /// Run every stage as a thread of this process instead of separate
+    /// processes over shared memory.
+    #[arg(long)]
+    pub in_process: bool,
+
+    /// Seconds a worker may hold a lease before it is given to another worker.
+    #[arg(long, default_value_t = 10.0, value_name = "S")]
+    pub lease_timeout: f64,
+
+    /// iceoryx2 prefix id for this run's services (default: derived from the
+    /// run id). Lets tools and tests attach to a run.
+    #[arg(long, value_name = "ID", hide = true)]
+    pub ipc_prefix: Option<String>,
 
     /// Record every stage to DIR/<run-id>/<stage>.mcap (default DIR: ./runs).
     #[arg(long, value_name = "DIR", num_args = 0..=1)]
@@ -54,17 +71,23 @@ pub fn run(args: &PlanArgs) -> Result<()> {
     let params = args.planner.params();
     // Validate up front so bad input fails with a clear message before any stage starts.
     let model = build_model(&shape, params.clone())?;
-    let workers = match args.threads {
+    let workers = match args.workers {
         0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
         n => n,
     } as u32;
+    if !(args.lease_timeout.is_finite() && args.lease_timeout > 0.0) {
+        bail!(input_error(
+            "--lease-timeout must be a positive number of seconds"
+        ));
+    }
     let run_id = args.run_id.clone().unwrap_or_else(new_run_id);
-    let config = RunConfig {
-        run_info: run_info(&run_id, &params, "in-process", workers),
-        workers,
-        record_dir: record_dir(&args.record),
-        cancel: cancel_on_signals()?,
+    let mode = if args.in_process {
+        "in-process"
+    } else {
+        "multi-process"
     };
+    let mut info = run_info(&run_id, &params, mode, workers);
+    info.lease_timeout_ms = (args.lease_timeout * 1000.0).round() as u64;
     let request = PlanRequest {
         shape: ShapeInput {
             name: shape.file.name.clone(),
@@ -74,20 +97,60 @@ pub fn run(args: &PlanArgs) -> Result<()> {
         },
         params,
     };
+    let cancel = cancel_on_signals()?;
+    let record = record_dir(&args.record);
     let view = ProgressView::new(model.params.perturbations as u64, args.json, args.quiet);
     let start = Instant::now();
-    let outcome = run_in_process(request, &config, |p| view.update(p));
-    view.finish();
-    let output = match outcome {
-        Ok(o) => o,
-        Err(RunError::Cancelled) => {
-            bail!("interrupted: the run was cancelled; any recording was finished cleanly")
+    let (result, run_dir) = if args.in_process {
+        let config = RunConfig {
+            run_info: info,
+            workers,
+            record_dir: record,
+            cancel,
+        };
+        let outcome = run_in_process(request, &config, |p| view.update(p));
+        view.finish();
+        match outcome {
+            Ok(o) => (o.result, o.run_dir),
+            Err(RunError::Cancelled) => {
+                bail!("interrupted: the run was cancelled; any recording was finished cleanly")
+            }
+            Err(e) => return Err(e).context("the planning pipeline failed"),
         }
-        Err(e) => return Err(e).context("the planning pipeline failed"),
+    } else {
+        let prefix = match &args.ipc_prefix {
+            Some(id) => Prefix::for_run(id).map_err(|e| input_error(e.to_string()))?,
+            None => run_prefix(&run_id),
+        };
+        let config = SupervisorConfig {
+            ipc: ipc_config(prefix, workers, &model),
+            exe: std::env::current_exe().context("locating the pushgrasp executable")?,
+            workers,
+            record_dir: record,
+            run_info: info,
+            request,
+            cancel,
+            stop_grace: Duration::from_secs(5),
+        };
+        let outcome = supervise(&config, |p| view.update(p));
+        view.finish();
+        let run = outcome.context("the planning pipeline failed")?;
+        for lost in &run.lost_workers {
+            eprintln!("warning: {lost}; its work was given to the other workers");
+        }
+        if !run.leftovers.is_empty() {
+            eprintln!(
+                "warning: {} shared-memory files of the run could not be removed",
+                run.leftovers.len()
+            );
+        }
+        (run.result, run.run_dir)
     };
+    let output = Output { result, run_dir };
     let elapsed = start.elapsed().as_secs_f64();
     let report = output.result.report;
-    let mut document = PlanDocument::new(&shape, &model, &report, elapsed, workers as usize);
+    let workers = workers as usize;
+    let mut document = PlanDocument::new(&shape, &model, &report, elapsed, workers);
     document.run_id = Some(run_id);
     document.run_dir = output.run_dir.clone();
     args.pictures
@@ -101,4 +164,41 @@ pub fn run(args: &PlanArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+struct Output {
+    result: pushgrasp_events::PlanResult,
+    run_dir: Option<PathBuf>,
+}
+
+/// The iceoryx2 prefix of a run: `pg_<id>_` from the run id's characters.
+fn run_prefix(run_id: &str) -> Prefix {
+    let id: String = run_id
+        .chars()
+        .filter_map(|c| match c {
+            'a'..='z' | '0'..='9' | '-' => Some(c),
+            'A'..='Z' => Some(c.to_ascii_lowercase()),
+            _ => None,
+        })
+        .collect();
+    let id = if id.len() > pushgrasp_ipc::MAX_PREFIX_ID_LEN {
+        id[id.len() - pushgrasp_ipc::MAX_PREFIX_ID_LEN..].to_string()
+    } else {
+        id
+    };
+    Prefix::for_run(id.trim_start_matches('-')).unwrap_or_else(|_| Prefix::unique())
+}
+
+/// Services sized for the run's workers and its model.
+fn ipc_config(prefix: Prefix, workers: u32, model: &pushgrasp_core::ObjectModel) -> IpcConfig {
+    let model_bytes = pushgrasp_events::encode(
+        &pushgrasp_events::Header::new("", pushgrasp_events::Stage::Contour, 0, 0, ""),
+        &pushgrasp_events::Event::ObjectModel(pushgrasp_events::ObjectModel::from_model(
+            model, "", "",
+        )),
+    )
+    .len();
+    IpcConfig::new(prefix)
+        .with_workers(workers as usize)
+        .with_model_slice((2 * model_bytes).next_power_of_two())
 }

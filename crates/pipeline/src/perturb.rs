@@ -152,6 +152,15 @@ impl PerturbStage {
         out
     }
 
+    /// No perturbation at or after `k` is needed any more.
+    fn stop_at(&mut self, k: u64) {
+        self.stopped = true;
+        self.limit = self.limit.min(k);
+        self.requeued.retain(|&(k_start, _, _)| k_start < k);
+        // Leases wholly past the stop point are no longer needed.
+        self.outstanding.retain(|_, l| l.k_start < k);
+    }
+
     /// Serves parked workers now that work or the end has come.
     fn serve_parked(&mut self, out: &mut Vec<Event>) {
         while !self.requeued.is_empty() || (!self.stopped && self.next_k < self.limit) {
@@ -208,12 +217,13 @@ impl StageMachine for PerturbStage {
                 self.serve_parked(&mut out);
             }
             Event::Stop(Stop { perturbations, .. }) => {
-                self.stopped = true;
-                self.limit = self.limit.min(*perturbations);
-                self.requeued
-                    .retain(|&(k_start, _, _)| k_start < *perturbations);
-                // Leases wholly past the stop point are no longer needed.
-                self.outstanding.retain(|_, l| l.k_start < *perturbations);
+                self.stop_at(*perturbations);
+                self.serve_parked(&mut out);
+            }
+            // The result itself also ends the sampling (a stage that joins late
+            // may see only the result on the control topic).
+            Event::PlanResult(result) => {
+                self.stop_at(result.report.perturbations);
                 self.serve_parked(&mut out);
             }
             Event::Tick(tick) => {

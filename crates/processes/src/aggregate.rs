@@ -1,0 +1,79 @@
+//! The aggregate process: folds the results the workers publish and
+//! publishes progress, the stop decision and the plan result on `control`.
+
+use pushgrasp_events::{Event, Stage};
+use pushgrasp_ipc::{IpcError, IpcNode, Role, WaitLoop, Wake};
+use pushgrasp_pipeline::{AggregateStage, StageHost, StageMachine};
+
+use crate::common::{Dependencies, MAX_SLEEP, ProcessError, StageOptions, TICK, deliver, recorder};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Source {
+    Model,
+    Results,
+}
+
+pub fn run(options: &StageOptions) -> Result<(), ProcessError> {
+    let start = crate::bootstrap::read(&mut std::io::stdin().lock())?;
+    let Event::RunInfo(info) = &start[0].0.event else {
+        unreachable!("bootstrap::read checks the first message")
+    };
+    let node = IpcNode::new(&options.ipc, Role::Aggregate)?;
+    let model_sub = node.model_subscriber()?;
+    let results = node.results_subscriber()?;
+    let control = node.control_publisher()?;
+    let mut host = StageHost::new(
+        AggregateStage::new(info.progress_every),
+        &info.run_id,
+        0,
+        recorder(options, info, Stage::Aggregate, None)?,
+    );
+    let (message, bytes) = &start[0];
+    host.deliver_message(message, bytes)?;
+    let mut deps = Dependencies::new([Role::Plan, Role::Perturb]);
+    let wait = WaitLoop::new()?;
+    let attached = wait.attach(
+        &[
+            (Source::Model, model_sub.wakeup()),
+            (Source::Results, results.wakeup()),
+        ],
+        Some(TICK),
+    )?;
+    let mut has_model = false;
+    let result = loop {
+        let fired = match attached.wait(MAX_SLEEP)? {
+            Wake::Terminate => break Ok(()),
+            Wake::Timeout => None,
+            Wake::Events(f) => Some(f),
+        };
+        if fired.as_ref().is_some_and(|f| f.tick) {
+            control.refresh()?;
+            // Once the result is out, the perturb stage may go: only the plan matters then.
+            if !host.machine().is_finished()
+                && let Err(e) = deps.check(&node)
+            {
+                break Err(e);
+            }
+        }
+        if !has_model {
+            // The model first: results that come before it cannot be folded.
+            while let Some(bytes) = model_sub.recv()? {
+                deliver(&mut host, None, &bytes)?;
+                has_model = true;
+            }
+            if !has_model {
+                continue;
+            }
+        }
+        for bytes in results.recv_all()? {
+            for out in deliver(&mut host, None, &bytes)? {
+                match control.send(&out.bytes) {
+                    Ok(_) | Err(IpcError::NoSubscriber { .. }) => {}
+                    Err(e) => return Err(e.into()),
+                }
+            }
+        }
+    };
+    host.finish()?;
+    result
+}

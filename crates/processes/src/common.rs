@@ -1,0 +1,144 @@
+//! What every stage process shares: options, errors, the wrapper's own
+//! inputs, peer watching.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use pushgrasp_events::{Event, Message, RunInfo, Stage, encode};
+use pushgrasp_ipc::{IpcConfig, IpcNode, PeerChange, PeerWatch, Role};
+use pushgrasp_pipeline::{HostError, Outbox, Recorder};
+
+/// How a stage process was started.
+#[derive(Debug, Clone)]
+pub struct StageOptions {
+    /// The run's transport (from the environment the supervisor set).
+    pub ipc: IpcConfig,
+    /// Record to `DIR/<run-id>/`.
+    pub record_dir: Option<PathBuf>,
+}
+
+/// Why a stage process stopped with an error.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ProcessError {
+    #[error("bad start-up input: {0}")]
+    Bootstrap(String),
+    #[error("shared-memory transport: {0}")]
+    Ipc(#[from] pushgrasp_ipc::IpcError),
+    #[error(transparent)]
+    Host(#[from] HostError),
+    #[error("could not create the log: {0}")]
+    Record(#[from] pushgrasp_log::Error),
+    #[error("the {0} stage died")]
+    PeerDied(String),
+    #[error("{0}")]
+    Failed(String),
+}
+
+/// The periodic tick of every stage loop.
+pub const TICK: Duration = Duration::from_millis(100);
+
+/// The longest a stage sleeps without a wake-up.
+pub const MAX_SLEEP: Duration = Duration::from_millis(500);
+
+/// Inputs the process wrapper generates itself (clock ticks, lost workers)
+/// carry this instance number in their header.
+pub const WRAPPER_INSTANCE: u32 = u32::MAX;
+
+/// The recorder of a stage, if recording.
+pub fn recorder(
+    options: &StageOptions,
+    info: &RunInfo,
+    stage: Stage,
+    instance: Option<u32>,
+) -> Result<Option<Recorder>, ProcessError> {
+    Ok(match &options.record_dir {
+        Some(dir) => Some(Recorder::create(dir, info, stage, instance)?),
+        None => None,
+    })
+}
+
+/// Encodes messages the wrapper feeds its own stage (ticks, lost workers).
+pub struct LocalInputs {
+    outbox: Outbox,
+    started: Instant,
+}
+
+impl LocalInputs {
+    pub fn new(run_id: &str, stage: Stage) -> LocalInputs {
+        LocalInputs {
+            outbox: Outbox::new(run_id, stage, WRAPPER_INSTANCE),
+            started: Instant::now(),
+        }
+    }
+
+    /// Milliseconds since the process started (the lease clock).
+    pub fn now_ms(&self) -> u64 {
+        self.started.elapsed().as_millis() as u64
+    }
+
+    /// A message and its bytes.
+    pub fn message(&mut self, event: Event) -> (Message, Vec<u8>) {
+        let mut header = self.outbox.header_for(&event);
+        let bytes = encode(&header, &event);
+        header.schema = event.schema().to_string();
+        (Message { header, event }, bytes)
+    }
+}
+
+/// Watches the processes a stage depends on; `Err` once one of them is gone.
+pub struct Dependencies {
+    watch: PeerWatch,
+    seen: Vec<Role>,
+}
+
+impl Dependencies {
+    pub fn new(roles: impl IntoIterator<Item = Role>) -> Dependencies {
+        let roles: Vec<Role> = roles.into_iter().collect();
+        Dependencies {
+            watch: PeerWatch::new(roles),
+            seen: Vec::new(),
+        }
+    }
+
+    /// Runs a dead-node cleanup and fails if a watched peer that was up went down.
+    pub fn check(&mut self, node: &IpcNode) -> Result<(), ProcessError> {
+        node.cleanup_dead_nodes();
+        for change in self.watch.poll(node)? {
+            match change {
+                PeerChange::Up(role) => self.seen.push(role),
+                PeerChange::Down(role) => {
+                    if self.seen.contains(&role) {
+                        return Err(ProcessError::PeerDied(role.node_name()));
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Hands one received message to the host. A message the stage cannot use
+/// (a stage error) has been logged; it is reported and skipped, so that a
+/// foreign or stale publisher cannot take the stage down.
+pub fn deliver<M: pushgrasp_pipeline::StageMachine>(
+    host: &mut pushgrasp_pipeline::StageHost<M>,
+    message: Option<&Message>,
+    bytes: &[u8],
+) -> Result<Vec<pushgrasp_pipeline::Outgoing>, ProcessError> {
+    let result = match message {
+        Some(m) => host.deliver_message(m, bytes),
+        None => host.deliver(bytes),
+    };
+    match result {
+        Ok(out) => Ok(out),
+        Err(HostError::Stage(e)) => {
+            eprintln!(
+                "warning: {} ignored a message: {e}",
+                host.machine().stage().name()
+            );
+            Ok(Vec::new())
+        }
+        Err(e) => Err(e.into()),
+    }
+}

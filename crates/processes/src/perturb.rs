@@ -1,0 +1,151 @@
+//! The perturb process: the only server of `work`. Workers pull leases;
+//! requests that cannot be served yet are held and answered later. On every
+//! tick the process feeds the stage a clock reading (lease timeouts) and
+//! tells it about workers whose node died, so their leases are requeued.
+
+use std::collections::BTreeMap;
+
+use pushgrasp_events::{Event, Stage, Tick, WorkerLost, decode};
+use pushgrasp_ipc::{ClientId, IpcError, IpcNode, Role, WaitLoop, Wake, WorkRequest};
+use pushgrasp_pipeline::{Outgoing, PerturbConfig, PerturbStage, StageHost};
+
+use crate::common::{
+    Dependencies, LocalInputs, MAX_SLEEP, ProcessError, StageOptions, TICK, deliver, recorder,
+};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Source {
+    Model,
+    Work,
+    Control,
+}
+
+pub fn run(options: &StageOptions) -> Result<(), ProcessError> {
+    let start = crate::bootstrap::read(&mut std::io::stdin().lock())?;
+    let Event::RunInfo(info) = &start[0].0.event else {
+        unreachable!("bootstrap::read checks the first message")
+    };
+    let node = IpcNode::new(&options.ipc, Role::Perturb)?;
+    let model_sub = node.model_subscriber()?;
+    let server = node.work_server()?;
+    let control = node.control_subscriber()?;
+    let results = node.results_publisher()?;
+    let config = PerturbConfig {
+        batch_size: info.batch_size.max(1),
+        lease_timeout_ms: info.lease_timeout_ms,
+    };
+    let mut host = StageHost::new(
+        PerturbStage::new(config),
+        &info.run_id,
+        0,
+        recorder(options, info, Stage::Perturb, None)?,
+    );
+    let (message, bytes) = &start[0];
+    host.deliver_message(message, bytes)?;
+    let mut local = LocalInputs::new(&info.run_id, Stage::Perturb);
+    let mut deps = Dependencies::new([Role::Plan, Role::Aggregate]);
+    // Which worker each client is, and each worker's request waiting for an answer.
+    let mut workers: BTreeMap<ClientId, u32> = BTreeMap::new();
+    let mut waiting: BTreeMap<u32, WorkRequest> = BTreeMap::new();
+    let mut has_model = false;
+
+    let wait = WaitLoop::new()?;
+    let attached = wait.attach(
+        &[
+            (Source::Model, model_sub.wakeup()),
+            (Source::Work, server.wakeup()),
+            (Source::Control, control.wakeup()),
+        ],
+        Some(TICK),
+    )?;
+    // Answers the waiting request of each batch's or idle reply's worker; publishes requeues.
+    let dispatch = |out: Vec<Outgoing>,
+                    waiting: &mut BTreeMap<u32, WorkRequest>|
+     -> Result<(), ProcessError> {
+        for o in out {
+            let worker = match &o.event {
+                Event::PerturbationBatch(b) => b.worker,
+                Event::WorkIdle(i) => i.worker,
+                Event::LeaseRequeued(_) => {
+                    match results.send(&o.bytes) {
+                        Ok(_)
+                        | Err(IpcError::NoSubscriber { .. })
+                        | Err(IpcError::Backpressure { .. }) => {}
+                        Err(e) => return Err(e.into()),
+                    }
+                    continue;
+                }
+                _ => continue,
+            };
+            if let Some(request) = waiting.remove(&worker) {
+                // A worker that went away meanwhile is noticed on the next tick.
+                server.respond(request, &o.bytes)?;
+            }
+        }
+        Ok(())
+    };
+    let result = loop {
+        let fired = match attached.wait(MAX_SLEEP)? {
+            Wake::Terminate => break Ok(()),
+            Wake::Timeout => None,
+            Wake::Events(f) => Some(f),
+        };
+        if fired.as_ref().is_some_and(|f| f.tick) {
+            if let Err(e) = deps.check(&node) {
+                break Err(e);
+            }
+            let alive = server.connected_clients();
+            let lost: Vec<(ClientId, u32)> = workers
+                .iter()
+                .filter(|(c, _)| !alive.contains(c))
+                .map(|(&c, &w)| (c, w))
+                .collect();
+            for (client, worker) in lost {
+                workers.remove(&client);
+                waiting.remove(&worker);
+                let (m, b) = local.message(Event::WorkerLost(WorkerLost { worker }));
+                let out = deliver(&mut host, Some(&m), &b)?;
+                dispatch(out, &mut waiting)?;
+            }
+            if has_model {
+                let (m, b) = local.message(Event::Tick(Tick {
+                    now_ms: local.now_ms(),
+                }));
+                let out = deliver(&mut host, Some(&m), &b)?;
+                dispatch(out, &mut waiting)?;
+            }
+        }
+        while let Some(bytes) = model_sub.recv()? {
+            let out = deliver(&mut host, None, &bytes)?;
+            has_model = true;
+            dispatch(out, &mut waiting)?;
+        }
+        while let Some(bytes) = control.recv()? {
+            // Only the run's end matters here; progress is for the plan process.
+            if let Ok(m) = decode(&bytes)
+                && matches!(m.event, Event::Stop(_) | Event::PlanResult(_))
+            {
+                let out = deliver(&mut host, Some(&m), &bytes)?;
+                dispatch(out, &mut waiting)?;
+            }
+        }
+        while let Some(request) = server.receive()? {
+            let bytes = request.payload().to_vec();
+            let Ok(m) = decode(&bytes) else {
+                // Garbage: logged as rejected; the request is dropped, not answered.
+                deliver(&mut host, None, &bytes)?;
+                continue;
+            };
+            let Event::WorkRequest(w) = &m.event else {
+                deliver(&mut host, Some(&m), &bytes)?;
+                continue;
+            };
+            workers.insert(request.client(), w.worker);
+            waiting.insert(w.worker, request);
+            let out = deliver(&mut host, Some(&m), &bytes)?;
+            dispatch(out, &mut waiting)?;
+        }
+    };
+    host.finish()?;
+    result
+}

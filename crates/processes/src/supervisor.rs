@@ -1,0 +1,338 @@
+//! The supervisor (`pushgrasp plan`): starts the stage processes of one run
+//! under one iceoryx2 prefix, follows the aggregator's progress, waits for
+//! the plan result, stops the stages and removes every shared-memory file of
+//! the prefix.
+
+use std::io::Read;
+use std::path::PathBuf;
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use pushgrasp_events::{
+    Event, PlanRequest, PlanResult, Progress, RunInfo, Stage, Stop, StopReason, decode,
+};
+use pushgrasp_ipc::{IpcConfig, IpcNode, Role, WaitLoop, Wake, cleanup_prefix, leftover_files};
+use pushgrasp_pipeline::{PlanSink, Recorder, StageHost};
+
+use crate::common::{MAX_SLEEP, ProcessError, TICK};
+use crate::{StageKind, bootstrap};
+
+/// How to run the processes of one plan.
+#[derive(Debug, Clone)]
+pub struct SupervisorConfig {
+    pub ipc: IpcConfig,
+    /// The `pushgrasp` executable that runs `stage ...`.
+    pub exe: PathBuf,
+    pub workers: u32,
+    pub record_dir: Option<PathBuf>,
+    pub run_info: RunInfo,
+    pub request: PlanRequest,
+    /// Set (e.g. by SIGINT) to cancel the run.
+    pub cancel: Arc<AtomicBool>,
+    /// How long stages get to finish their logs after being told to stop.
+    pub stop_grace: Duration,
+}
+
+/// What a supervised run produced.
+#[derive(Debug, Clone)]
+pub struct Supervised {
+    pub result: PlanResult,
+    pub run_dir: Option<PathBuf>,
+    /// From starting the first process to the first progress event.
+    pub startup: Option<Duration>,
+    /// Workers that died during the run (their leases were requeued).
+    pub lost_workers: Vec<String>,
+    /// Shared-memory or socket files of the prefix still present after cleanup.
+    pub leftovers: Vec<PathBuf>,
+}
+
+struct StageChild {
+    kind: StageKind,
+    child: Child,
+    stderr: Arc<Mutex<String>>,
+    exited: Option<ExitStatus>,
+    /// Whether it ended before it was told to stop.
+    ended_early: bool,
+}
+
+impl StageChild {
+    fn describe_exit(&self) -> String {
+        let status = match self.exited {
+            Some(s) => describe(s),
+            None => "is still running".into(),
+        };
+        let err = self
+            .stderr
+            .lock()
+            .map(|s| s.trim().to_string())
+            .unwrap_or_default();
+        let last = err.lines().last().unwrap_or("").to_string();
+        if last.is_empty() {
+            format!("the {} stage {status}", self.kind.label())
+        } else {
+            format!("the {} stage {status}: {last}", self.kind.label())
+        }
+    }
+}
+
+fn describe(status: ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (Some(0), _) => "exited".into(),
+        (Some(c), _) => format!("exited with code {c}"),
+        (None, Some(s)) => format!("was killed by signal {s}"),
+        (None, None) => "ended".into(),
+    }
+}
+
+fn spawn(
+    config: &SupervisorConfig,
+    kind: StageKind,
+    boot: &[&[u8]],
+) -> Result<StageChild, ProcessError> {
+    let mut cmd = Command::new(&config.exe);
+    cmd.arg("stage");
+    match kind {
+        StageKind::Worker(n) => cmd.args(["worker", "--instance", &n.to_string()]),
+        other => cmd.arg(other.label()),
+    };
+    if let Some(dir) = &config.record_dir {
+        cmd.arg("--record").arg(dir);
+    }
+    cmd.envs(config.ipc.to_env())
+        .stdin(Stdio::piped())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+    let mut child = cmd.spawn().map_err(|e| {
+        ProcessError::Failed(format!(
+            "could not start the {} stage ({}): {e}",
+            kind.label(),
+            config.exe.display()
+        ))
+    })?;
+    if let Some(mut stdin) = child.stdin.take() {
+        bootstrap::write(&mut stdin, boot).map_err(|e| {
+            ProcessError::Failed(format!(
+                "could not hand the run to the {} stage: {e}",
+                kind.label()
+            ))
+        })?;
+    }
+    let stderr = Arc::new(Mutex::new(String::new()));
+    if let Some(mut pipe) = child.stderr.take() {
+        let sink = stderr.clone();
+        std::thread::spawn(move || {
+            let mut buf = [0u8; 4096];
+            while let Ok(n) = pipe.read(&mut buf) {
+                if n == 0 {
+                    break;
+                }
+                if let Ok(mut s) = sink.lock() {
+                    s.push_str(&String::from_utf8_lossy(&buf[..n]));
+                }
+            }
+        });
+    }
+    Ok(StageChild {
+        kind,
+        child,
+        stderr,
+        exited: None,
+        ended_early: false,
+    })
+}
+
+fn terminate(children: &mut [StageChild], grace: Duration) {
+    use nix::sys::signal::{Signal, kill};
+    use nix::unistd::Pid;
+    for c in children.iter_mut().filter(|c| c.exited.is_none()) {
+        let pid = Pid::from_raw(c.child.id() as i32);
+        let _ = kill(pid, Signal::SIGTERM);
+        // A stopped (hung) process handles the SIGTERM once continued.
+        let _ = kill(pid, Signal::SIGCONT);
+    }
+    let deadline = Instant::now() + grace;
+    while Instant::now() < deadline && children.iter().any(|c| c.exited.is_none()) {
+        for c in children.iter_mut().filter(|c| c.exited.is_none()) {
+            if let Ok(Some(s)) = c.child.try_wait() {
+                c.exited = Some(s);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    for c in children.iter_mut().filter(|c| c.exited.is_none()) {
+        let _ = c.child.kill();
+        c.exited = c.child.wait().ok();
+    }
+}
+
+/// Runs the plan as separate processes; calls `on_progress` for each progress event.
+pub fn supervise(
+    config: &SupervisorConfig,
+    mut on_progress: impl FnMut(&Progress),
+) -> Result<Supervised, ProcessError> {
+    let info = &config.run_info;
+    let run_dir = config.record_dir.as_ref().map(|d| d.join(&info.run_id));
+    let recorder = match &config.record_dir {
+        Some(dir) => Some(Recorder::create(dir, info, Stage::Plan, None)?),
+        None => None,
+    };
+    let mut plan = StageHost::new(PlanSink::default(), &info.run_id, 0, recorder);
+    let opening = plan.send(vec![
+        Event::RunInfo(info.clone()),
+        Event::PlanRequest(config.request.clone()),
+    ])?;
+    let (run_info_bytes, request_bytes) = (opening[0].bytes.clone(), opening[1].bytes.clone());
+
+    let outcome = {
+        let node = IpcNode::new(&config.ipc, Role::Plan)?;
+        let control_in = node.control_subscriber()?;
+        let control_out = node.control_publisher()?;
+        let started = Instant::now();
+        let mut children = Vec::new();
+        let mut kinds = vec![StageKind::Aggregate, StageKind::Perturb];
+        kinds.extend((0..config.workers.max(1)).map(StageKind::Worker));
+        kinds.push(StageKind::Contour);
+        let mut spawn_error = None;
+        for kind in kinds {
+            let boot: Vec<&[u8]> = match kind {
+                StageKind::Contour => vec![&run_info_bytes, &request_bytes],
+                _ => vec![&run_info_bytes],
+            };
+            match spawn(config, kind, &boot) {
+                Ok(c) => children.push(c),
+                Err(e) => {
+                    spawn_error = Some(e);
+                    break;
+                }
+            }
+        }
+        let outcome = match spawn_error {
+            Some(e) => Err(e),
+            None => follow(
+                config,
+                &mut plan,
+                &node,
+                &control_in,
+                &control_out,
+                &mut children,
+                started,
+                &mut on_progress,
+            ),
+        };
+        terminate(&mut children, config.stop_grace);
+        let lost_workers = children
+            .iter()
+            .filter(|c| matches!(c.kind, StageKind::Worker(_)) && c.ended_early)
+            .filter(|c| c.exited.is_some_and(|s| !s.success()))
+            .map(|c| c.describe_exit())
+            .collect::<Vec<_>>();
+        outcome.map(|(result, startup)| (result, startup, lost_workers))
+    };
+    plan.finish()?;
+    // Every node of the prefix is gone now: remove what iceoryx2 left behind.
+    let cleanup = cleanup_prefix(&config.ipc);
+    let leftovers = leftover_files(&config.ipc).unwrap_or_default();
+    let (result, startup, lost_workers) = outcome?;
+    cleanup?;
+    Ok(Supervised {
+        result,
+        run_dir,
+        startup,
+        lost_workers,
+        leftovers,
+    })
+}
+
+#[allow(clippy::too_many_arguments)]
+fn follow(
+    config: &SupervisorConfig,
+    plan: &mut StageHost<PlanSink>,
+    node: &IpcNode,
+    control_in: &pushgrasp_ipc::Subscriber,
+    control_out: &pushgrasp_ipc::Publisher,
+    children: &mut [StageChild],
+    started: Instant,
+    on_progress: &mut impl FnMut(&Progress),
+) -> Result<(PlanResult, Option<Duration>), ProcessError> {
+    let wait = WaitLoop::new()?;
+    let attached = wait.attach(&[((), control_in.wakeup())], Some(TICK))?;
+    let mut startup = None;
+    loop {
+        let fired = match attached.wait(MAX_SLEEP)? {
+            Wake::Terminate => {
+                config.cancel.store(true, Ordering::Relaxed);
+                None
+            }
+            Wake::Timeout => None,
+            Wake::Events(f) => Some(f),
+        };
+        while let Some(bytes) = control_in.recv()? {
+            let Ok(message) = decode(&bytes) else {
+                continue;
+            };
+            match &message.event {
+                Event::Progress(p) => {
+                    startup.get_or_insert_with(|| started.elapsed());
+                    on_progress(p);
+                    plan.deliver_message(&message, &bytes)?;
+                }
+                Event::PlanResult(r) => {
+                    plan.deliver_message(&message, &bytes)?;
+                    return Ok((r.clone(), startup));
+                }
+                Event::Stop(_) => {
+                    plan.deliver_message(&message, &bytes)?;
+                }
+                _ => {}
+            }
+        }
+        if config.cancel.load(Ordering::Relaxed) {
+            let stop = plan.send(vec![Event::Stop(Stop {
+                reason: StopReason::Cancelled,
+                perturbations: 0,
+            })])?;
+            let _ = control_out.send(&stop[0].bytes);
+            return Err(ProcessError::Failed(
+                "interrupted: the run was cancelled".into(),
+            ));
+        }
+        if fired.is_none_or(|f| f.tick) {
+            node.cleanup_dead_nodes();
+            let _ = control_out.refresh();
+            for c in children.iter_mut().filter(|c| c.exited.is_none()) {
+                if let Ok(Some(s)) = c.child.try_wait() {
+                    c.exited = Some(s);
+                    c.ended_early = true;
+                    if !matches!(c.kind, StageKind::Worker(_)) {
+                        // Give the stage's stderr reader a moment to catch the last line.
+                        std::thread::sleep(Duration::from_millis(50));
+                        return Err(ProcessError::Failed(c.describe_exit()));
+                    }
+                }
+            }
+            // Workers exit by themselves once no work is left: only when all of them
+            // are gone and none finished normally is the run lost.
+            let workers = || {
+                children
+                    .iter()
+                    .filter(|c| matches!(c.kind, StageKind::Worker(_)))
+            };
+            let working = workers().any(|c| c.exited.is_none());
+            let finished = workers().any(|c| c.exited.is_some_and(|s| s.success()));
+            if !working && !finished {
+                let why = children
+                    .iter()
+                    .filter(|c| matches!(c.kind, StageKind::Worker(_)))
+                    .map(StageChild::describe_exit)
+                    .collect::<Vec<_>>()
+                    .join("; ");
+                return Err(ProcessError::Failed(format!(
+                    "every worker is gone before the result: {why}"
+                )));
+            }
+        }
+    }
+}

@@ -1,0 +1,139 @@
+//! A worker process: pulls leases from the perturb stage, evaluates them and
+//! publishes one result per perturbation, with bounded backpressure: a stuck
+//! aggregator makes the send fail after a bound, and the worker retries
+//! rather than blocking forever.
+
+use std::collections::VecDeque;
+use std::time::Duration;
+
+use pushgrasp_events::{Event, Stage, decode};
+use pushgrasp_ipc::{IpcError, IpcNode, PendingWork, Role, WaitLoop, Wake};
+use pushgrasp_pipeline::{StageHost, StageMachine, WorkerStage};
+
+use crate::common::{Dependencies, MAX_SLEEP, ProcessError, StageOptions, TICK, deliver, recorder};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Source {
+    Model,
+    Work,
+    Control,
+}
+
+/// How long a worker keeps retrying results the aggregator does not take.
+const GIVE_UP_AFTER: Duration = Duration::from_secs(30);
+
+pub fn run(instance: u32, options: &StageOptions) -> Result<(), ProcessError> {
+    let start = crate::bootstrap::read(&mut std::io::stdin().lock())?;
+    let Event::RunInfo(info) = &start[0].0.event else {
+        unreachable!("bootstrap::read checks the first message")
+    };
+    let node = IpcNode::new(&options.ipc, Role::Worker(instance))?;
+    let model_sub = node.model_subscriber()?;
+    let work = node.work_client()?;
+    let results = node.results_publisher()?;
+    let control = node.control_subscriber()?;
+    let mut host = StageHost::new(
+        WorkerStage::new(instance),
+        &info.run_id,
+        instance,
+        recorder(options, info, Stage::Worker, Some(instance))?,
+    );
+    let (message, bytes) = &start[0];
+    host.deliver_message(message, bytes)?;
+    let mut deps = Dependencies::new([Role::Plan, Role::Perturb, Role::Aggregate]);
+    let wait = WaitLoop::new()?;
+    let attached = wait.attach(
+        &[
+            (Source::Model, model_sub.wakeup()),
+            (Source::Work, work.wakeup()),
+            (Source::Control, control.wakeup()),
+        ],
+        Some(TICK),
+    )?;
+    let mut pending: Option<PendingWork> = None;
+    // Results not yet accepted by the aggregator, oldest first.
+    let mut unsent: VecDeque<Vec<u8>> = VecDeque::new();
+    let mut stuck_since: Option<std::time::Instant> = None;
+    let mut has_model = false;
+
+    let result = 'run: loop {
+        let fired = match attached.wait(MAX_SLEEP)? {
+            Wake::Terminate => break Ok(()),
+            Wake::Timeout => None,
+            Wake::Events(f) => Some(f),
+        };
+        if fired.as_ref().is_some_and(|f| f.tick)
+            && let Err(e) = deps.check(&node)
+        {
+            break Err(e);
+        }
+        // Outputs to route: requests to the perturb stage, results to the aggregator.
+        let mut outgoing = Vec::new();
+        if !has_model {
+            while let Some(bytes) = model_sub.recv()? {
+                outgoing.extend(deliver(&mut host, None, &bytes)?);
+                has_model = true;
+            }
+        }
+        while let Some(bytes) = control.recv()? {
+            if let Ok(m) = decode(&bytes)
+                && matches!(m.event, Event::Stop(_) | Event::PlanResult(_))
+            {
+                deliver(&mut host, Some(&m), &bytes)?;
+            }
+        }
+        if let Some(p) = &pending {
+            match p.try_take() {
+                Ok(Some(reply)) => {
+                    pending = None;
+                    outgoing.extend(deliver(&mut host, None, &reply)?);
+                }
+                Ok(None) => {}
+                Err(IpcError::ServerGone { .. }) => {
+                    break Err(ProcessError::PeerDied("perturb".into()));
+                }
+                Err(e) => break Err(e.into()),
+            }
+        }
+        for o in outgoing {
+            match &o.event {
+                Event::EvalResult(_) => unsent.push_back(o.bytes),
+                Event::WorkRequest(_) => {
+                    // At most one request in flight: the stage asks again after each batch.
+                    match work.request(&o.bytes) {
+                        Ok(p) => pending = Some(p),
+                        Err(IpcError::NoServer { .. }) => {
+                            break 'run Err(ProcessError::PeerDied("perturb".into()));
+                        }
+                        Err(e) => break 'run Err(e.into()),
+                    }
+                }
+                _ => {}
+            }
+        }
+        while let Some(bytes) = unsent.front() {
+            match results.send(bytes) {
+                Ok(_) => {
+                    unsent.pop_front();
+                    stuck_since = None;
+                }
+                Err(IpcError::Backpressure { .. } | IpcError::NoSubscriber { .. }) => {
+                    let since = *stuck_since.get_or_insert_with(std::time::Instant::now);
+                    if since.elapsed() > GIVE_UP_AFTER {
+                        break 'run Err(ProcessError::Failed(format!(
+                            "the aggregator has not taken results for {} s",
+                            GIVE_UP_AFTER.as_secs()
+                        )));
+                    }
+                    break;
+                }
+                Err(e) => break 'run Err(e.into()),
+            }
+        }
+        if host.machine().is_finished() && unsent.is_empty() {
+            break Ok(());
+        }
+    };
+    host.finish()?;
+    result
+}
