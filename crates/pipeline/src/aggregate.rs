@@ -136,6 +136,15 @@ impl StageMachine for AggregateStage {
 
     fn handle(&mut self, input: &Message) -> Result<Vec<Event>, StageError> {
         match &input.event {
+            // The same model again (a history sample after the live one): nothing new.
+            Event::ObjectModel(m)
+                if self
+                    .state
+                    .as_ref()
+                    .is_some_and(|s| s.model_id == m.model_id) =>
+            {
+                Ok(Vec::new())
+            }
             Event::ObjectModel(m) => {
                 let model = m
                     .to_model()

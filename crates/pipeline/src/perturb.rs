@@ -4,7 +4,9 @@
 //! leases the worker finished and asks for the next. A lease is issued again
 //! (with a higher attempt number) when its worker is lost or it outlives the
 //! lease timeout; the aggregator keys results by `k`, so duplicates are
-//! harmless. Requests that cannot be served yet are parked and answered when
+//! harmless. A finished lease counts as done only once the aggregator's
+//! progress shows it folded: a worker that dies right after publishing may
+//! take its unread results with it, and its finished leases are issued again. Requests that cannot be served yet are parked and answered when
 //! work reappears or the run ends, so nothing polls.
 
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
@@ -52,6 +54,12 @@ pub struct PerturbStage {
     /// No perturbation at or after this is needed.
     limit: u64,
     outstanding: BTreeMap<u64, Lease>,
+    /// Leases a worker reported finished whose results the aggregator has not
+    /// yet confirmed folding: a worker that dies now may take unread results
+    /// with it, so these are requeued too.
+    reported: BTreeMap<u64, Lease>,
+    /// The aggregator's folded prefix (from its progress events).
+    folded: u64,
     requeued: VecDeque<(u64, u64, u32)>,
     parked: BTreeSet<u32>,
     next_lease: u64,
@@ -67,6 +75,8 @@ impl PerturbStage {
             next_k: 0,
             limit: 0,
             outstanding: BTreeMap::new(),
+            reported: BTreeMap::new(),
+            folded: 0,
             requeued: VecDeque::new(),
             parked: BTreeSet::new(),
             next_lease: 0,
@@ -77,7 +87,7 @@ impl PerturbStage {
 
     /// Whether every perturbation has been handed out and reported back.
     pub fn is_drained(&self) -> bool {
-        self.model.is_some() && self.all_issued() && self.outstanding.is_empty()
+        self.model.is_some() && self.all_settled()
     }
 
     /// Leases currently held by workers.
@@ -125,17 +135,47 @@ impl PerturbStage {
         }))
     }
 
-    /// Returns the leases selected by `lost` to the queue.
-    fn requeue(&mut self, lost: impl Fn(&Lease) -> bool, reason: RequeueReason) -> Vec<Event> {
-        let ids: Vec<u64> = self
+    /// Everything handed out, reported back and confirmed folded.
+    fn all_settled(&self) -> bool {
+        self.all_issued() && self.outstanding.is_empty() && self.reported.is_empty()
+    }
+
+    /// Forgets reported leases the aggregator has folded.
+    fn confirm(&mut self) {
+        let folded = self.folded;
+        self.reported.retain(|_, l| l.k_end > folded);
+    }
+
+    /// Returns the leases selected by `lost` to the queue; with `reported`,
+    /// also finished leases whose results are not yet folded.
+    fn requeue(
+        &mut self,
+        lost: impl Fn(&Lease) -> bool,
+        reported: bool,
+        reason: RequeueReason,
+    ) -> Vec<Event> {
+        let mut ids: Vec<(bool, u64)> = self
             .outstanding
             .iter()
             .filter(|(_, l)| lost(l))
-            .map(|(&id, _)| id)
+            .map(|(&id, _)| (false, id))
             .collect();
+        if reported {
+            ids.extend(
+                self.reported
+                    .iter()
+                    .filter(|(_, l)| lost(l))
+                    .map(|(&id, _)| (true, id)),
+            );
+        }
         let mut out = Vec::new();
-        for id in ids {
-            if let Some(l) = self.outstanding.remove(&id) {
+        for (from_reported, id) in ids {
+            let taken = if from_reported {
+                self.reported.remove(&id)
+            } else {
+                self.outstanding.remove(&id)
+            };
+            if let Some(l) = taken {
                 let k_end = l.k_end.min(self.limit);
                 if l.k_start < k_end {
                     self.requeued.push_back((l.k_start, k_end, l.attempt + 1));
@@ -159,6 +199,7 @@ impl PerturbStage {
         self.requeued.retain(|&(k_start, _, _)| k_start < k);
         // Leases wholly past the stop point are no longer needed.
         self.outstanding.retain(|_, l| l.k_start < k);
+        self.reported.retain(|_, l| l.k_start < k);
     }
 
     /// Serves parked workers now that work or the end has come.
@@ -171,7 +212,7 @@ impl PerturbStage {
                 out.push(batch);
             }
         }
-        if self.all_issued() && self.outstanding.is_empty() {
+        if self.all_settled() {
             for worker in std::mem::take(&mut self.parked) {
                 out.push(Event::WorkIdle(WorkIdle { worker, done: true }));
             }
@@ -187,6 +228,9 @@ impl StageMachine for PerturbStage {
     fn handle(&mut self, input: &Message) -> Result<Vec<Event>, StageError> {
         let mut out = Vec::new();
         match &input.event {
+            // The same model again (a history sample after the live one): nothing new.
+            Event::ObjectModel(m)
+                if self.model.as_ref().is_some_and(|(id, _)| *id == m.model_id) => {}
             Event::ObjectModel(m) => {
                 let model = m
                     .to_model()
@@ -197,14 +241,14 @@ impl StageMachine for PerturbStage {
             }
             Event::WorkRequest(WorkRequest { worker, finished }) => {
                 for lease in finished {
-                    self.outstanding.remove(lease);
+                    if let Some(l) = self.outstanding.remove(lease) {
+                        self.reported.insert(*lease, l);
+                    }
                 }
+                self.confirm();
                 match self.issue(*worker) {
                     Some(batch) => out.push(batch),
-                    None if self.all_issued()
-                        && self.outstanding.is_empty()
-                        && self.model.is_some() =>
-                    {
+                    None if self.all_settled() && self.model.is_some() => {
                         out.push(Event::WorkIdle(WorkIdle {
                             worker: *worker,
                             done: true,
@@ -231,13 +275,19 @@ impl StageMachine for PerturbStage {
                 let (now, timeout) = (self.now_ms, self.config.lease_timeout_ms);
                 out = self.requeue(
                     |l| now.saturating_sub(l.issued_ms) > timeout,
+                    false,
                     RequeueReason::Timeout,
                 );
                 self.serve_parked(&mut out);
             }
             Event::WorkerLost(lost) => {
                 self.parked.remove(&lost.worker);
-                out = self.requeue(|l| l.worker == lost.worker, RequeueReason::WorkerGone);
+                out = self.requeue(|l| l.worker == lost.worker, true, RequeueReason::WorkerGone);
+                self.serve_parked(&mut out);
+            }
+            Event::Progress(p) => {
+                self.folded = self.folded.max(p.done);
+                self.confirm();
                 self.serve_parked(&mut out);
             }
             _ => {}

@@ -180,7 +180,11 @@ impl Routes {
                     let _ = self.perturb.send(mail.clone());
                     let _ = self.plan.send(mail);
                 }
-                Event::Progress(_) | Event::PlanResult(_) => {
+                Event::Progress(_) => {
+                    let _ = self.perturb.send(mail.clone());
+                    let _ = self.plan.send(mail);
+                }
+                Event::PlanResult(_) => {
                     let _ = self.plan.send(mail);
                 }
                 _ => {}

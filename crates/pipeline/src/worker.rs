@@ -35,6 +35,12 @@ impl StageMachine for WorkerStage {
 
     fn handle(&mut self, input: &Message) -> Result<Vec<Event>, StageError> {
         match &input.event {
+            // The same model again (a history sample after the live one): nothing new.
+            Event::ObjectModel(m)
+                if self.model.as_ref().is_some_and(|(id, _)| *id == m.model_id) =>
+            {
+                Ok(Vec::new())
+            }
             Event::ObjectModel(m) => {
                 let model = m
                     .to_model()

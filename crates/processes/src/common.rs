@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use pushgrasp_events::{Event, Message, RunInfo, Stage, encode};
-use pushgrasp_ipc::{IpcConfig, IpcNode, PeerChange, PeerWatch, Role};
+use pushgrasp_ipc::{IpcConfig, IpcNode, Role};
 use pushgrasp_pipeline::{HostError, Outbox, Recorder};
 
 /// How a stage process was started.
@@ -87,30 +87,51 @@ impl LocalInputs {
 }
 
 /// Watches the processes a stage depends on; `Err` once one of them is gone.
+///
+/// The supervisor is the parent process: when it is gone (the stage was
+/// reparented), the stage stops. Other peers count as gone after they were
+/// seen alive and then were missing from iceoryx2's node list for a while
+/// (the list can briefly miss a live node while others start or are cleaned
+/// up); a dead server or subscriber is also reported by the transport itself.
 pub struct Dependencies {
-    watch: PeerWatch,
-    seen: Vec<Role>,
+    parent: u32,
+    watched: Vec<(Role, bool, u32)>,
 }
+
+/// Consecutive polls (of [`TICK`]) a peer must be missing to count as dead.
+const MISSES_FOR_DEATH: u32 = 20;
 
 impl Dependencies {
     pub fn new(roles: impl IntoIterator<Item = Role>) -> Dependencies {
-        let roles: Vec<Role> = roles.into_iter().collect();
         Dependencies {
-            watch: PeerWatch::new(roles),
-            seen: Vec::new(),
+            parent: std::os::unix::process::parent_id(),
+            watched: roles
+                .into_iter()
+                .filter(|r| *r != Role::Plan)
+                .map(|r| (r, false, 0))
+                .collect(),
         }
     }
 
-    /// Runs a dead-node cleanup and fails if a watched peer that was up went down.
+    /// Runs a dead-node cleanup and fails if the supervisor or a watched peer is gone.
     pub fn check(&mut self, node: &IpcNode) -> Result<(), ProcessError> {
+        if std::os::unix::process::parent_id() != self.parent {
+            return Err(ProcessError::PeerDied("plan".into()));
+        }
         node.cleanup_dead_nodes();
-        for change in self.watch.poll(node)? {
-            match change {
-                PeerChange::Up(role) => self.seen.push(role),
-                PeerChange::Down(role) => {
-                    if self.seen.contains(&role) {
-                        return Err(ProcessError::PeerDied(role.node_name()));
-                    }
+        let peers = node.peers()?;
+        for (role, seen, misses) in &mut self.watched {
+            let name = role.node_name();
+            let alive = peers
+                .iter()
+                .any(|p| p.name == name && p.liveness == pushgrasp_ipc::Liveness::Alive);
+            if alive {
+                *seen = true;
+                *misses = 0;
+            } else if *seen {
+                *misses += 1;
+                if *misses >= MISSES_FOR_DEATH {
+                    return Err(ProcessError::PeerDied(name));
                 }
             }
         }

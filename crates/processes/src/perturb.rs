@@ -121,9 +121,12 @@ pub fn run(options: &StageOptions) -> Result<(), ProcessError> {
             dispatch(out, &mut waiting)?;
         }
         while let Some(bytes) = control.recv()? {
-            // Only the run's end matters here; progress is for the plan process.
+            // Progress confirms folded leases; stop and result end the sampling.
             if let Ok(m) = decode(&bytes)
-                && matches!(m.event, Event::Stop(_) | Event::PlanResult(_))
+                && matches!(
+                    m.event,
+                    Event::Progress(_) | Event::Stop(_) | Event::PlanResult(_)
+                )
             {
                 let out = deliver(&mut host, Some(&m), &bytes)?;
                 dispatch(out, &mut waiting)?;

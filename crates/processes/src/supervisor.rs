@@ -223,6 +223,11 @@ pub fn supervise(
             ),
         };
         terminate(&mut children, config.stop_grace);
+        if std::env::var_os("PUSHGRASP_DEBUG_STAGES").is_some() {
+            for c in &children {
+                eprintln!("[{}] {}", c.kind.label(), c.describe_exit());
+            }
+        }
         let lost_workers = children
             .iter()
             .filter(|c| matches!(c.kind, StageKind::Worker(_)) && c.ended_early)

@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use pushgrasp_events::{Event, Stage, decode};
 use pushgrasp_ipc::{IpcError, IpcNode, PendingWork, Role, WaitLoop, Wake};
-use pushgrasp_pipeline::{StageHost, StageMachine, WorkerStage};
+use pushgrasp_pipeline::{StageHost, WorkerStage};
 
 use crate::common::{Dependencies, MAX_SLEEP, ProcessError, StageOptions, TICK, deliver, recorder};
 
@@ -18,6 +18,9 @@ enum Source {
     Work,
     Control,
 }
+
+/// How long a worker waits for a work server before giving up.
+const NO_SERVER_LIMIT: Duration = Duration::from_secs(10);
 
 /// How long a worker keeps retrying results the aggregator does not take.
 const GIVE_UP_AFTER: Duration = Duration::from_secs(30);
@@ -50,11 +53,16 @@ pub fn run(instance: u32, options: &StageOptions) -> Result<(), ProcessError> {
         ],
         Some(TICK),
     )?;
-    let mut pending: Option<PendingWork> = None;
+    // The request in flight (with its bytes, to ask again if the server drops it).
+    let mut pending: Option<(PendingWork, Vec<u8>)> = None;
+    let mut unrequested: Option<Vec<u8>> = None;
+    let mut server_missing_since: Option<std::time::Instant> = None;
     // Results not yet accepted by the aggregator, oldest first.
     let mut unsent: VecDeque<Vec<u8>> = VecDeque::new();
     let mut stuck_since: Option<std::time::Instant> = None;
     let mut has_model = false;
+    // The plan result is out: every result of ours has been folded.
+    let mut decided = false;
 
     let result = 'run: loop {
         let fired = match attached.wait(MAX_SLEEP)? {
@@ -80,17 +88,23 @@ pub fn run(instance: u32, options: &StageOptions) -> Result<(), ProcessError> {
                 && matches!(m.event, Event::Stop(_) | Event::PlanResult(_))
             {
                 deliver(&mut host, Some(&m), &bytes)?;
+                decided = matches!(m.event, Event::PlanResult(_));
             }
         }
-        if let Some(p) = &pending {
+        if let Some((p, _)) = &pending {
             match p.try_take() {
                 Ok(Some(reply)) => {
                     pending = None;
+                    server_missing_since = None;
                     outgoing.extend(deliver(&mut host, None, &reply)?);
                 }
                 Ok(None) => {}
+                // The server went away with our request: ask again (a late or
+                // restarted perturb stage) unless it stays away.
                 Err(IpcError::ServerGone { .. }) => {
-                    break Err(ProcessError::PeerDied("perturb".into()));
+                    if let Some((_, request)) = pending.take() {
+                        unrequested = Some(request);
+                    }
                 }
                 Err(e) => break Err(e.into()),
             }
@@ -98,17 +112,23 @@ pub fn run(instance: u32, options: &StageOptions) -> Result<(), ProcessError> {
         for o in outgoing {
             match &o.event {
                 Event::EvalResult(_) => unsent.push_back(o.bytes),
-                Event::WorkRequest(_) => {
-                    // At most one request in flight: the stage asks again after each batch.
-                    match work.request(&o.bytes) {
-                        Ok(p) => pending = Some(p),
-                        Err(IpcError::NoServer { .. }) => {
-                            break 'run Err(ProcessError::PeerDied("perturb".into()));
-                        }
-                        Err(e) => break 'run Err(e.into()),
-                    }
-                }
+                // At most one request in flight: the stage asks again after each batch.
+                Event::WorkRequest(_) => unrequested = Some(o.bytes),
                 _ => {}
+            }
+        }
+        if let Some(request) = unrequested.take() {
+            match work.request(&request) {
+                Ok(p) => pending = Some((p, request)),
+                // Not (or no longer) served: the perturb stage may still be starting.
+                Err(IpcError::NoServer { .. }) => {
+                    let since = *server_missing_since.get_or_insert_with(std::time::Instant::now);
+                    if since.elapsed() > NO_SERVER_LIMIT {
+                        break Err(ProcessError::PeerDied("perturb".into()));
+                    }
+                    unrequested = Some(request);
+                }
+                Err(e) => break Err(e.into()),
             }
         }
         while let Some(bytes) = unsent.front() {
@@ -130,7 +150,9 @@ pub fn run(instance: u32, options: &StageOptions) -> Result<(), ProcessError> {
                 Err(e) => break 'run Err(e.into()),
             }
         }
-        if host.machine().is_finished() && unsent.is_empty() {
+        // Published results live in this process's shared memory until the
+        // aggregator has read them: stay (idle) until the run is decided.
+        if decided && unsent.is_empty() {
             break Ok(());
         }
     };

@@ -1,0 +1,362 @@
+//! The stages as separate processes over iceoryx2: same results as the
+//! in-process runner, and a run that survives or reports dying stages.
+//! Every test uses its own iceoryx2 prefix and checks that nothing is left.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use pushgrasp_ipc::{IpcConfig, Prefix};
+
+fn pushgrasp(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_pushgrasp"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("pushgrasp-mp-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// A prefix id unique to this test process and test.
+fn prefix_id(test: &str) -> String {
+    format!("t{}-{test}", std::process::id() % 100_000)
+}
+
+/// The plan document without its timings, as comparable text.
+fn result_of(o: &Output) -> String {
+    assert!(
+        o.status.success(),
+        "plan failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let mut doc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let obj = doc.as_object_mut().unwrap();
+    for key in ["elapsed_s", "evaluations_per_second", "run_id", "run_dir"] {
+        obj.remove(key);
+    }
+    obj["params"].as_object_mut().unwrap().remove("threads");
+    serde_json::to_string(&doc).unwrap()
+}
+
+fn assert_no_leftovers(id: &str) {
+    let cfg = IpcConfig::new(Prefix::for_run(id).unwrap());
+    let left = pushgrasp_ipc::leftover_files(&cfg).unwrap();
+    assert!(left.is_empty(), "files left behind: {left:?}");
+    let prefix = format!("pg_{id}_");
+    let shm: Vec<_> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+        .collect();
+    assert!(
+        shm.is_empty(),
+        "/dev/shm still has {} files of {prefix}",
+        shm.len()
+    );
+    assert!(
+        stage_pids(id, "").is_empty(),
+        "stage processes of {id} still running"
+    );
+}
+
+/// Pids of this run's stage processes whose command line contains `needle`.
+fn stage_pids(id: &str, needle: &str) -> Vec<i32> {
+    let want = format!("PUSHGRASP_IPC_PREFIX=pg_{id}_");
+    let mut pids = Vec::new();
+    for entry in std::fs::read_dir("/proc").unwrap().filter_map(|e| e.ok()) {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else {
+            continue;
+        };
+        let Ok(environ) = std::fs::read(entry.path().join("environ")) else {
+            continue;
+        };
+        if !environ.split(|&b| b == 0).any(|v| v == want.as_bytes()) {
+            continue;
+        }
+        let cmdline = std::fs::read(entry.path().join("cmdline")).unwrap_or_default();
+        let cmdline = String::from_utf8_lossy(&cmdline).replace('\0', " ");
+        if cmdline.contains(" stage ") && cmdline.contains(needle) {
+            pids.push(pid);
+        }
+    }
+    pids
+}
+
+fn signal(pid: i32, sig: &str) {
+    let status = Command::new("kill")
+        .args([&format!("-{sig}"), &pid.to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+}
+
+/// A long recorded plan that is running: the child, a reader of its progress
+/// lines (stderr) and a thread collecting its stdout (so that the child never
+/// blocks on a full pipe).
+struct Running {
+    child: Child,
+    stdout: std::thread::JoinHandle<Vec<u8>>,
+}
+
+fn start_long_run(
+    id: &str,
+    dir: &Path,
+    extra: &[&str],
+) -> (Running, impl Iterator<Item = serde_json::Value>) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_pushgrasp"))
+        .args([
+            "plan",
+            "--shape",
+            "plug",
+            "--rho",
+            "10",
+            "-n",
+            "1500",
+            "--workers",
+            "2",
+            "--json",
+            "--ipc-prefix",
+            id,
+        ])
+        .args(["--run-id", id, "--record"])
+        .arg(dir)
+        .args(extra)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let lines = BufReader::new(child.stderr.take().unwrap())
+        .lines()
+        .map_while(Result::ok)
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(&l).ok());
+    let mut out = child.stdout.take().unwrap();
+    let stdout = std::thread::spawn(move || {
+        let mut bytes = Vec::new();
+        std::io::Read::read_to_end(&mut out, &mut bytes).unwrap();
+        bytes
+    });
+    (Running { child, stdout }, lines)
+}
+
+fn wait_for_progress(lines: &mut impl Iterator<Item = serde_json::Value>, done: u64) {
+    for line in lines.by_ref() {
+        if line["data"]["done"].as_u64().is_some_and(|d| d >= done) {
+            return;
+        }
+    }
+    panic!("the run ended before {done} perturbations");
+}
+
+fn finish(run: Running) -> Output {
+    let Running { mut child, stdout } = run;
+    let status = child.wait().unwrap();
+    Output {
+        status,
+        stdout: stdout.join().unwrap(),
+        stderr: Vec::new(),
+    }
+}
+
+#[test]
+fn results_equal_the_in_process_runner_with_1_2_and_4_workers() {
+    let common = [
+        "plan",
+        "--shape",
+        "tabbed_bracket",
+        "--rho",
+        "4",
+        "-n",
+        "60",
+        "--seed",
+        "3",
+        "--json",
+        "-q",
+    ];
+    let reference = result_of(&pushgrasp(&[&common[..], &["--in-process"]].concat()));
+    for workers in ["1", "2", "4"] {
+        let id = prefix_id(&format!("same{workers}"));
+        let o = pushgrasp(&[&common[..], &["--workers", workers, "--ipc-prefix", &id]].concat());
+        assert_eq!(result_of(&o), reference, "{workers} workers");
+        assert_no_leftovers(&id);
+    }
+}
+
+#[test]
+fn a_stop_rule_in_the_aggregator_stops_the_run_like_in_process() {
+    let common = [
+        "plan",
+        "--shape",
+        "rectangle",
+        "-n",
+        "400",
+        "--stop",
+        "window",
+        "--json",
+        "-q",
+    ];
+    let reference = result_of(&pushgrasp(&[&common[..], &["--in-process"]].concat()));
+    let id = prefix_id("stop");
+    let o = pushgrasp(&[&common[..], &["--ipc-prefix", &id]].concat());
+    assert_eq!(result_of(&o), reference);
+    let doc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(doc["stopped_early"].as_bool().unwrap());
+    assert_no_leftovers(&id);
+}
+
+/// Names of the logged requeues in the aggregator's log.
+fn requeues(run: &Path) -> Vec<String> {
+    let log = pushgrasp(&[
+        "log",
+        "cat",
+        run.join("aggregate.mcap").to_str().unwrap(),
+        "--topic",
+        "lease_requeued",
+    ]);
+    String::from_utf8_lossy(&log.stdout)
+        .lines()
+        .map(str::to_string)
+        .collect()
+}
+
+fn in_process_reference() -> String {
+    result_of(&pushgrasp(&[
+        "plan",
+        "--shape",
+        "plug",
+        "--rho",
+        "10",
+        "-n",
+        "1500",
+        "--json",
+        "-q",
+        "--in-process",
+    ]))
+}
+
+#[test]
+fn a_killed_worker_has_its_leases_requeued_and_the_result_is_unchanged() {
+    let dir = temp_dir("kill-worker");
+    let id = prefix_id("killw");
+    let (child, mut progress) = start_long_run(&id, &dir, &[]);
+    wait_for_progress(&mut progress, 150);
+    let victims = stage_pids(&id, "worker --instance 0");
+    assert_eq!(victims.len(), 1, "{victims:?}");
+    signal(victims[0], "KILL");
+    let _rest: Vec<_> = progress.collect();
+    let o = finish(child);
+    assert_eq!(result_of(&o), in_process_reference());
+    let requeued = requeues(&dir.join(&id));
+    assert!(
+        requeued.iter().any(|l| l.contains("worker_gone")),
+        "{requeued:?}"
+    );
+    assert_no_leftovers(&id);
+    // The recording of a run with a dead worker still verifies (the dead worker's log is truncated).
+    let verify = pushgrasp(&["replay", dir.join(&id).to_str().unwrap(), "--verify"]);
+    assert_eq!(
+        verify.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&verify.stdout)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_hung_worker_loses_its_lease_to_the_timeout() {
+    let dir = temp_dir("hang-worker");
+    let id = prefix_id("hangw");
+    let (child, mut progress) = start_long_run(&id, &dir, &["--lease-timeout", "1"]);
+    wait_for_progress(&mut progress, 150);
+    let victims = stage_pids(&id, "worker --instance 1");
+    assert_eq!(victims.len(), 1);
+    signal(victims[0], "STOP");
+    let _rest: Vec<_> = progress.collect();
+    let o = finish(child);
+    assert_eq!(result_of(&o), in_process_reference());
+    let requeued = requeues(&dir.join(&id));
+    assert!(
+        requeued.iter().any(|l| l.contains("timeout")),
+        "{requeued:?}"
+    );
+    assert_no_leftovers(&id);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn a_dead_stage_is_reported(stage: &str) {
+    let dir = temp_dir(&format!("kill-{stage}"));
+    let id = prefix_id(&format!("kill{stage}"));
+    let (child, mut progress) = start_long_run(&id, &dir, &[]);
+    wait_for_progress(&mut progress, 100);
+    let victims = stage_pids(&id, &format!("stage {stage}"));
+    assert_eq!(victims.len(), 1);
+    let killed_at = Instant::now();
+    signal(victims[0], "KILL");
+    let stderr: Vec<String> = progress.map(|v| v.to_string()).collect();
+    let o = finish(child);
+    assert!(
+        killed_at.elapsed() < Duration::from_secs(15),
+        "took {:?} to notice",
+        killed_at.elapsed()
+    );
+    assert_eq!(o.status.code(), Some(1), "{stderr:?}");
+    assert_no_leftovers(&id);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_killed_aggregator_fails_the_run_cleanly() {
+    a_dead_stage_is_reported("aggregate");
+}
+
+#[test]
+fn a_killed_perturb_stage_fails_the_run_cleanly() {
+    a_dead_stage_is_reported("perturb");
+}
+
+#[test]
+fn garbage_on_the_results_topic_is_logged_and_ignored() {
+    let dir = temp_dir("garbage");
+    let id = prefix_id("garbage");
+    let (child, mut progress) = start_long_run(&id, &dir, &[]);
+    wait_for_progress(&mut progress, 50);
+    let cfg = IpcConfig::new(Prefix::for_run(&id).unwrap()).with_workers(2);
+    {
+        let node =
+            pushgrasp_ipc::IpcNode::new(&cfg, pushgrasp_ipc::Role::Custom("intruder".into()))
+                .unwrap();
+        let publisher = node.results_publisher().unwrap();
+        let mut sent = 0;
+        let start = Instant::now();
+        while sent < 5 && start.elapsed() < Duration::from_secs(10) {
+            if publisher
+                .send(b"\xff\x00 definitely not CBOR")
+                .is_ok_and(|n| n > 0)
+            {
+                sent += 1;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        assert_eq!(sent, 5);
+    }
+    let _rest: Vec<_> = progress.collect();
+    let o = finish(child);
+    assert_eq!(result_of(&o), in_process_reference());
+    let rejected = pushgrasp(&[
+        "log",
+        "cat",
+        dir.join(&id).join("aggregate.mcap").to_str().unwrap(),
+        "--topic",
+        "rejected",
+    ]);
+    assert!(String::from_utf8_lossy(&rejected.stdout).lines().count() >= 5);
+    assert_no_leftovers(&id);
+    let _ = std::fs::remove_dir_all(&dir);
+}
