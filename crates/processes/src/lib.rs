@@ -62,10 +62,18 @@ impl StageKind {
 
 /// Runs one stage process until it is done, told to stop, or a peer dies.
 pub fn run_stage(kind: StageKind, options: &StageOptions) -> Result<(), ProcessError> {
-    match kind {
+    let result = match kind {
         StageKind::Contour => contour::run(options),
         StageKind::Perturb => perturb::run(options),
         StageKind::Worker(n) => worker::run(n, options),
         StageKind::Aggregate => aggregate::run(options),
+    };
+    // Orphaned (the supervisor was killed): nobody else will remove the run's
+    // shared memory. Cleanup refuses while any node of the run lives, so the
+    // last stage to go succeeds.
+    if matches!(&result, Err(ProcessError::PeerDied(who)) if who == "plan") {
+        std::thread::sleep(std::time::Duration::from_millis(200));
+        let _ = pushgrasp_ipc::cleanup_prefix(&options.ipc);
     }
+    result
 }
