@@ -51,8 +51,23 @@ enum Command {
     Stage(commands::stage::StageArgs),
 }
 
+/// Restores the default SIGPIPE action, so that output into a closed pipe
+/// (`pushgrasp log cat ... | head`) ends the process quietly, as Unix tools
+/// do. Not for `plan`, which writes to its stage processes' pipes and must see
+/// a closed pipe as an error rather than die.
+#[allow(unsafe_code)]
+fn quiet_broken_pipes() {
+    use nix::sys::signal::{SigHandler, Signal, signal};
+    // SAFETY: runs first in `main`, before any thread exists, and installs the
+    // default disposition (no handler code runs in signal context).
+    let _ = unsafe { signal(Signal::SIGPIPE, SigHandler::SigDfl) };
+}
+
 fn main() {
     let cli = Cli::parse();
+    if !matches!(cli.command, Command::Plan(_) | Command::Stage(_)) {
+        quiet_broken_pipes();
+    }
     let result = match &cli.command {
         Command::Plan(a) => commands::plan::run(a),
         Command::Eval(a) => commands::eval::run(a),

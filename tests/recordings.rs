@@ -78,8 +78,20 @@ fn a_killed_run_leaves_logs_that_recover_and_replay_up_to_the_loss() {
     let dir = temp_dir("killed");
     let mut child = Command::new(env!("CARGO_BIN_EXE_pushgrasp"))
         .args([
-            "plan", "--shape", "plug", "--rho", "10", "-n", "200000", "--quiet", "--run-id",
-            "killed", "--record",
+            // One process, so that SIGKILL cuts every log (a killed supervisor
+            // instead leaves stages that finish their logs and exit).
+            "plan",
+            "--in-process",
+            "--shape",
+            "plug",
+            "--rho",
+            "10",
+            "-n",
+            "200000",
+            "--quiet",
+            "--run-id",
+            "killed",
+            "--record",
         ])
         .arg(&dir)
         .stdout(Stdio::null())

@@ -90,7 +90,7 @@ impl<M: StageMachine> StageHost<M> {
             // (otherwise the writer flushes at least once a second).
             let milestone = matches!(
                 message.event,
-                Event::PerturbationBatch(_) | Event::WorkRequest(_)
+                Event::ObjectModel(_) | Event::PerturbationBatch(_) | Event::WorkRequest(_)
             ) || outgoing
                 .iter()
                 .any(|o| matches!(o.event, Event::Stop(_) | Event::PlanResult(_)));

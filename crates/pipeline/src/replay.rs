@@ -389,12 +389,20 @@ fn verify_stage(recording: &StageRecording) -> Result<StageStatus, ReplayError> 
     if recording.stage == Stage::Plan {
         return Ok(StageStatus::Origin { outputs });
     }
-    let info = recording.run_info().ok_or_else(|| {
-        ReplayError::Missing(format!(
+    let Some(info) = recording.run_info() else {
+        if !recording.complete {
+            // Killed before its first chunk reached the disk: nothing to replay.
+            return Ok(StageStatus::Truncated {
+                inputs: 0,
+                outputs: 0,
+                unlogged_outputs: 0,
+            });
+        }
+        return Err(ReplayError::Missing(format!(
             "{}: the log has no run_info message",
             recording.label()
-        ))
-    })?;
+        )));
+    };
     let mut machine = machine_for(recording, info);
     let mut outbox = Outbox::new(
         &info.run_id,
