@@ -53,7 +53,7 @@ pub fn run_info(run_id: &str, params: &PlanParams, mode: &str, workers: u32) -> 
             .duration_since(UNIX_EPOCH)
             .map(|d| d.as_nanos() as u64)
             .unwrap_or(0),
-        batch_size: 8,
+        batch_size: 16,
         lease_timeout_ms: 10_000,
         progress_every: 0,
     }

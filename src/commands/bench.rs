@@ -34,8 +34,14 @@ pub struct BenchArgs {
 
     /// Measure the pipeline instead: the direct planner, the in-process runner
     /// without and with recording (logging overhead), at the first thread count.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "processes")]
     pub pipeline: bool,
+
+    /// Measure the stage processes: in-process runner with 2 threads, separate
+    /// processes with 2 and 1 workers, and the start-up cost (spawn to first
+    /// progress).
+    #[arg(long)]
+    pub processes: bool,
 }
 
 #[derive(Debug, serde::Serialize)]
@@ -60,6 +66,9 @@ struct Summary {
 pub fn run(args: &BenchArgs) -> Result<()> {
     if args.pipeline {
         return run_pipeline(args);
+    }
+    if args.processes {
+        return run_processes(args);
     }
     let names: Vec<String> = if args.shapes.is_empty() {
         pushgrasp_shapes::builtin_names()
@@ -246,5 +255,104 @@ fn run_pipeline(args: &BenchArgs) -> Result<()> {
             100.0 * runner
         );
     }
+    Ok(())
+}
+
+/// In-process (2 threads) vs separate processes (2 and 1 workers), per part.
+fn run_processes(args: &BenchArgs) -> Result<()> {
+    use pushgrasp_events::{PlanRequest, ShapeInput};
+    use pushgrasp_pipeline::{RunConfig, run_in_process};
+    use pushgrasp_processes::{SupervisorConfig, supervise};
+    let exe = std::env::current_exe()?;
+    let (mut total_threads, mut total_two, mut total_one) = (0.0, 0.0, 0.0);
+    let mut startups: Vec<(f64, f64)> = Vec::new();
+    for name in builtin_names(args) {
+        let shape = crate::args::load_builtin(&name)?;
+        let params = args.planner.params();
+        let model = build_model(&shape, params.clone())?;
+        let request = PlanRequest {
+            shape: ShapeInput {
+                name: name.clone(),
+                units: shape.file.units.clone(),
+                vertices: shape.vertices.iter().map(|p| [p.x, p.y]).collect(),
+                center_of_mass: shape.center_of_mass.map(|p| [p.x, p.y]),
+            },
+            params: params.clone(),
+        };
+        let (mut threads, mut two, mut one) = (Vec::new(), Vec::new(), Vec::new());
+        let grasps = model.candidates.len() as f64;
+        // Steady-state throughput: evaluations between the first progress event and the last.
+        let rate = |marks: &[(u64, Instant)]| -> f64 {
+            match (marks.first(), marks.last()) {
+                (Some(&(d0, t0)), Some(&(d1, t1))) if d1 > d0 => {
+                    (d1 - d0) as f64 * grasps / (t1 - t0).as_secs_f64()
+                }
+                _ => f64::NAN,
+            }
+        };
+        for i in 0..args.repeats.max(1) {
+            let info = crate::run::run_info(&format!("bench-{i}"), &params, "in-process", 2);
+            let mut marks = Vec::new();
+            let config = RunConfig {
+                run_info: info,
+                workers: 2,
+                record_dir: None,
+                cancel: Default::default(),
+            };
+            run_in_process(request.clone(), &config, |p| {
+                marks.push((p.done, Instant::now()))
+            })?;
+            threads.push(rate(&marks));
+            for (workers, rates) in [(2u32, &mut two), (1u32, &mut one)] {
+                let config = SupervisorConfig {
+                    ipc: pushgrasp_ipc::IpcConfig::unique()
+                        .with_workers(workers as usize)
+                        .with_model_slice(1 << 22),
+                    exe: exe.clone(),
+                    workers,
+                    record_dir: None,
+                    run_info: crate::run::run_info(
+                        &format!("bench-{i}"),
+                        &params,
+                        "multi-process",
+                        workers,
+                    ),
+                    request: request.clone(),
+                    cancel: Default::default(),
+                    stop_grace: std::time::Duration::from_secs(5),
+                };
+                let mut marks = Vec::new();
+                let start = Instant::now();
+                let run = supervise(&config, |p| marks.push((p.done, Instant::now())))?;
+                let total = start.elapsed().as_secs_f64();
+                rates.push(rate(&marks));
+                if workers == 2
+                    && let Some(s) = run.startup
+                {
+                    startups.push((s.as_secs_f64(), total));
+                }
+            }
+        }
+        let (threads, two, one) = (median(threads), median(two), median(one));
+        total_threads += threads;
+        total_two += two;
+        total_one += one;
+        println!(
+            "{name:<16} |G| {:>5}  evaluations/s: in-process 2 threads {threads:>9.0}, processes 2 workers {two:>9.0}, 1 worker {one:>9.0}",
+            model.candidates.len()
+        );
+    }
+    let startup = median(startups.iter().map(|s| s.0).collect());
+    let total = median(startups.iter().map(|s| s.1).collect());
+    println!(
+        "\nall parts (mean of medians): 2 worker processes reach {:.2} of the in-process throughput; 2 workers are {:.2}x 1 worker",
+        total_two / total_threads,
+        total_two / total_one,
+    );
+    println!(
+        "start-up of a multi-process plan (spawn to first progress): median {:.1} ms; whole run median {:.1} ms",
+        1e3 * startup,
+        1e3 * total
+    );
     Ok(())
 }

@@ -192,7 +192,8 @@ pub fn supervise(
         let control_out = node.control_publisher()?;
         let started = Instant::now();
         let mut children = Vec::new();
-        let mut kinds = vec![StageKind::Aggregate, StageKind::Perturb];
+        // The work server and the results subscriber first: workers ask as soon as they have the model.
+        let mut kinds = vec![StageKind::Perturb, StageKind::Aggregate];
         kinds.extend((0..config.workers.max(1)).map(StageKind::Worker));
         kinds.push(StageKind::Contour);
         let mut spawn_error = None;

@@ -19,6 +19,9 @@ enum Source {
     Control,
 }
 
+/// How soon a worker asks again while the work server is starting.
+const RETRY_SLEEP: Duration = Duration::from_millis(5);
+
 /// How long a worker waits for a work server before giving up.
 const NO_SERVER_LIMIT: Duration = Duration::from_secs(10);
 
@@ -65,7 +68,13 @@ pub fn run(instance: u32, options: &StageOptions) -> Result<(), ProcessError> {
     let mut decided = false;
 
     let result = 'run: loop {
-        let fired = match attached.wait(MAX_SLEEP)? {
+        // While the work server is not there yet, look again soon rather than at the next tick.
+        let sleep = if unrequested.is_some() {
+            RETRY_SLEEP
+        } else {
+            MAX_SLEEP
+        };
+        let fired = match attached.wait(sleep)? {
             Wake::Terminate => break Ok(()),
             Wake::Timeout => None,
             Wake::Events(f) => Some(f),
