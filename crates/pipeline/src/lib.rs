@@ -36,5 +36,5 @@ pub use host::{HostError, Outgoing, StageHost};
 pub use machine::{Outbox, StageError, StageMachine, idempotency_key};
 pub use perturb::{PerturbConfig, PerturbStage};
 pub use record::{Direction, Recorder, run_info_map, stream_name};
-pub use runner::{PlanSink, RunConfig, RunError, RunOutput, run_in_process};
+pub use runner::{PlanSink, RunConfig, RunError, RunOutput, log_scene, run_in_process};
 pub use worker::WorkerStage;

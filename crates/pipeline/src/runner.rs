@@ -245,7 +245,7 @@ const SCENE_PERTURBATIONS: u64 = 30;
 
 /// Writes the `/plan/viz` Foxglove scene (the part, perturbations, and the
 /// ranked approach lines once there is a report).
-fn log_scene(
+pub fn log_scene(
     plan: &mut StageHost<PlanSink>,
     model: Option<&pushgrasp_core::ObjectModel>,
     report: Option<&pushgrasp_core::PlanReport>,

@@ -5,7 +5,9 @@ use pushgrasp_events::{Event, Stage};
 use pushgrasp_ipc::{IpcError, IpcNode, Role, WaitLoop, Wake};
 use pushgrasp_pipeline::{AggregateStage, StageHost, StageMachine};
 
-use crate::common::{Dependencies, MAX_SLEEP, ProcessError, StageOptions, TICK, deliver, recorder};
+use crate::common::{
+    Dependencies, MAX_SLEEP, ProcessError, RETRY_SLEEP, StageOptions, TICK, deliver, recorder,
+};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Source {
@@ -41,7 +43,9 @@ pub fn run(options: &StageOptions) -> Result<(), ProcessError> {
     )?;
     let mut has_model = false;
     let result = loop {
-        let fired = match attached.wait(MAX_SLEEP)? {
+        // The model's history sample may arrive without a wake-up: look often until it is here.
+        let sleep = if has_model { MAX_SLEEP } else { RETRY_SLEEP };
+        let fired = match attached.wait(sleep)? {
             Wake::Terminate => break Ok(()),
             Wake::Timeout => None,
             Wake::Events(f) => Some(f),

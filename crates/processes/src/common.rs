@@ -38,6 +38,10 @@ pub enum ProcessError {
 /// The periodic tick of every stage loop.
 pub const TICK: Duration = Duration::from_millis(100);
 
+/// How soon a stage looks again while it waits for something that arrives
+/// without a wake-up (a model's history sample, a work server starting).
+pub const RETRY_SLEEP: Duration = Duration::from_millis(5);
+
 /// The longest a stage sleeps without a wake-up.
 pub const MAX_SLEEP: Duration = Duration::from_millis(500);
 

@@ -10,7 +10,8 @@ use pushgrasp_ipc::{ClientId, IpcError, IpcNode, Role, WaitLoop, Wake, WorkReque
 use pushgrasp_pipeline::{Outgoing, PerturbConfig, PerturbStage, StageHost};
 
 use crate::common::{
-    Dependencies, LocalInputs, MAX_SLEEP, ProcessError, StageOptions, TICK, deliver, recorder,
+    Dependencies, LocalInputs, MAX_SLEEP, ProcessError, RETRY_SLEEP, StageOptions, TICK, deliver,
+    recorder,
 };
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -85,7 +86,9 @@ pub fn run(options: &StageOptions) -> Result<(), ProcessError> {
         Ok(())
     };
     let result = loop {
-        let fired = match attached.wait(MAX_SLEEP)? {
+        // The model's history sample may arrive without a wake-up: look often until it is here.
+        let sleep = if has_model { MAX_SLEEP } else { RETRY_SLEEP };
+        let fired = match attached.wait(sleep)? {
             Wake::Terminate => break Ok(()),
             Wake::Timeout => None,
             Wake::Events(f) => Some(f),

@@ -14,7 +14,7 @@ use pushgrasp_events::{
     Event, PlanRequest, PlanResult, Progress, RunInfo, Stage, Stop, StopReason, decode,
 };
 use pushgrasp_ipc::{IpcConfig, IpcNode, Role, WaitLoop, Wake, cleanup_prefix, leftover_files};
-use pushgrasp_pipeline::{PlanSink, Recorder, StageHost};
+use pushgrasp_pipeline::{PlanSink, Recorder, StageHost, log_scene};
 
 use crate::common::{MAX_SLEEP, ProcessError, TICK};
 use crate::{StageKind, bootstrap};
@@ -188,6 +188,7 @@ pub fn supervise(
 
     let outcome = {
         let node = IpcNode::new(&config.ipc, Role::Plan)?;
+        let model_in = node.model_subscriber()?;
         let control_in = node.control_subscriber()?;
         let control_out = node.control_publisher()?;
         let started = Instant::now();
@@ -216,7 +217,7 @@ pub fn supervise(
                 config,
                 &mut plan,
                 &node,
-                &control_in,
+                [&model_in, &control_in],
                 &control_out,
                 &mut children,
                 started,
@@ -257,15 +258,20 @@ fn follow(
     config: &SupervisorConfig,
     plan: &mut StageHost<PlanSink>,
     node: &IpcNode,
-    control_in: &pushgrasp_ipc::Subscriber,
+    [model_in, control_in]: [&pushgrasp_ipc::Subscriber; 2],
     control_out: &pushgrasp_ipc::Publisher,
     children: &mut [StageChild],
     started: Instant,
     on_progress: &mut impl FnMut(&Progress),
 ) -> Result<(PlanResult, Option<Duration>), ProcessError> {
     let wait = WaitLoop::new()?;
-    let attached = wait.attach(&[((), control_in.wakeup())], Some(TICK))?;
+    let attached = wait.attach(
+        &[((), control_in.wakeup()), ((), model_in.wakeup())],
+        Some(TICK),
+    )?;
     let mut startup = None;
+    // The model, for the recording's Foxglove scene.
+    let mut model: Option<pushgrasp_core::ObjectModel> = None;
     loop {
         let fired = match attached.wait(MAX_SLEEP)? {
             Wake::Terminate => {
@@ -275,6 +281,15 @@ fn follow(
             Wake::Timeout => None,
             Wake::Events(f) => Some(f),
         };
+        while let Some(bytes) = model_in.recv()? {
+            if model.is_none()
+                && let Ok(message) = decode(&bytes)
+                && let Event::ObjectModel(m) = &message.event
+            {
+                model = m.to_model().ok();
+                log_scene(plan, model.as_ref(), None)?;
+            }
+        }
         while let Some(bytes) = control_in.recv()? {
             let Ok(message) = decode(&bytes) else {
                 continue;
@@ -287,6 +302,7 @@ fn follow(
                 }
                 Event::PlanResult(r) => {
                     plan.deliver_message(&message, &bytes)?;
+                    log_scene(plan, model.as_ref(), Some(&r.report))?;
                     return Ok((r.clone(), startup));
                 }
                 Event::Stop(_) => {

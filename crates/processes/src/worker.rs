@@ -10,7 +10,9 @@ use pushgrasp_events::{Event, Stage, decode};
 use pushgrasp_ipc::{IpcError, IpcNode, PendingWork, Role, WaitLoop, Wake};
 use pushgrasp_pipeline::{StageHost, WorkerStage};
 
-use crate::common::{Dependencies, MAX_SLEEP, ProcessError, StageOptions, TICK, deliver, recorder};
+use crate::common::{
+    Dependencies, MAX_SLEEP, ProcessError, RETRY_SLEEP, StageOptions, TICK, deliver, recorder,
+};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Source {
@@ -18,9 +20,6 @@ enum Source {
     Work,
     Control,
 }
-
-/// How soon a worker asks again while the work server is starting.
-const RETRY_SLEEP: Duration = Duration::from_millis(5);
 
 /// How long a worker waits for a work server before giving up.
 const NO_SERVER_LIMIT: Duration = Duration::from_secs(10);
