@@ -41,6 +41,34 @@ pub struct LoadedShape {
     pub file: ShapeFile,
     pub vertices: Vec<Point>,
     pub center_of_mass: Option<Point>,
+    /// For a photo: what the contour stage gets to trace.
+    pub image: Option<pushgrasp_events::ImageInput>,
+    /// For a photo: the centre of mass the user gave, if any.
+    pub user_center_of_mass: Option<Point>,
+}
+
+impl LoadedShape {
+    /// The plan request for this part.
+    pub fn request(&self, params: pushgrasp_core::PlanParams) -> pushgrasp_events::PlanRequest {
+        let image = self.image.clone();
+        let (vertices, center_of_mass) = match &image {
+            Some(_) => (Vec::new(), self.user_center_of_mass.map(|p| [p.x, p.y])),
+            None => (
+                self.vertices.iter().map(|p| [p.x, p.y]).collect(),
+                self.center_of_mass.map(|p| [p.x, p.y]),
+            ),
+        };
+        pushgrasp_events::PlanRequest {
+            shape: pushgrasp_events::ShapeInput {
+                name: self.file.name.clone(),
+                units: self.file.units.clone(),
+                vertices,
+                center_of_mass,
+            },
+            image,
+            params,
+        }
+    }
 }
 
 impl ShapeArgs {
@@ -50,10 +78,16 @@ impl ShapeArgs {
             let outline = self.vision.contour(path, self.com)?;
             let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or("image");
             let file = outline.shape_file(stem);
+            let bytes =
+                std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
             return Ok(LoadedShape {
                 vertices: outline.nominal.vertices().to_vec(),
                 center_of_mass: Some(outline.center_of_mass),
                 file,
+                // The contour stage traces the photo itself; the outline above is
+                // for checking the input up front and for the report.
+                image: Some(self.vision.request(bytes)),
+                user_center_of_mass: self.com,
             });
         }
         let file = match (&self.shape, &self.polygon) {
@@ -82,6 +116,8 @@ impl ShapeArgs {
             file,
             vertices,
             center_of_mass,
+            image: None,
+            user_center_of_mass: None,
         })
     }
 }
@@ -104,6 +140,8 @@ pub fn load_builtin(name: &str) -> Result<LoadedShape> {
         file,
         vertices,
         center_of_mass,
+        image: None,
+        user_center_of_mass: None,
     })
 }
 

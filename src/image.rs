@@ -54,6 +54,23 @@ impl VisionArgs {
         }
     }
 
+    /// What the contour stage needs to trace `bytes` the same way.
+    pub fn request(&self, bytes: Vec<u8>) -> pushgrasp_events::ImageInput {
+        let name = |v: serde_json::Value| v.as_str().unwrap_or_default().to_string();
+        pushgrasp_events::ImageInput {
+            bytes,
+            threshold: match self.threshold {
+                Threshold::Fixed(t) => Some(t),
+                _ => None,
+            },
+            polarity: name(serde_json::to_value(self.polarity).unwrap_or_default()),
+            pick: name(serde_json::to_value(self.pick).unwrap_or_default()),
+            scale: self.scale,
+            input_filter: self.image_di,
+            min_blob_fraction: self.min_blob,
+        }
+    }
+
     /// Contours the image at `path`.
     pub fn contour(&self, path: &Path, com: Option<Point>) -> Result<PartOutline> {
         pushgrasp_vision::contour_file(path, &self.options(com))

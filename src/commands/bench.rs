@@ -190,6 +190,7 @@ fn run_pipeline(args: &BenchArgs) -> Result<()> {
                 vertices: shape.vertices.iter().map(|p| [p.x, p.y]).collect(),
                 center_of_mass: shape.center_of_mass.map(|p| [p.x, p.y]),
             },
+            image: None,
             params: params.clone(),
         };
         let config = |record: Option<std::path::PathBuf>, i: usize| RunConfig {
@@ -277,6 +278,7 @@ fn run_processes(args: &BenchArgs) -> Result<()> {
                 vertices: shape.vertices.iter().map(|p| [p.x, p.y]).collect(),
                 center_of_mass: shape.center_of_mass.map(|p| [p.x, p.y]),
             },
+            image: None,
             params: params.clone(),
         };
         let (mut threads, mut two, mut one) = (Vec::new(), Vec::new(), Vec::new());

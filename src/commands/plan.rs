@@ -5,7 +5,6 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use pushgrasp_events::{PlanRequest, ShapeInput};
 use pushgrasp_ipc::{IpcConfig, Prefix};
 use pushgrasp_pipeline::{RunConfig, RunError, run_in_process};
 use pushgrasp_processes::{SupervisorConfig, supervise};
@@ -88,15 +87,7 @@ pub fn run(args: &PlanArgs) -> Result<()> {
     };
     let mut info = run_info(&run_id, &params, mode, workers);
     info.lease_timeout_ms = (args.lease_timeout * 1000.0).round() as u64;
-    let request = PlanRequest {
-        shape: ShapeInput {
-            name: shape.file.name.clone(),
-            units: shape.file.units.clone(),
-            vertices: shape.vertices.iter().map(|p| [p.x, p.y]).collect(),
-            center_of_mass: shape.center_of_mass.map(|p| [p.x, p.y]),
-        },
-        params,
-    };
+    let request = shape.request(params);
     let cancel = cancel_on_signals()?;
     let record = record_dir(&args.record);
     let view = ProgressView::new(model.params.perturbations as u64, args.json, args.quiet);

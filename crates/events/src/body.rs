@@ -46,8 +46,33 @@ pub struct ShapeInput {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PlanRequest {
+    /// The part: its name and units always; its outline unless `image` is given.
     pub shape: ShapeInput,
+    /// A photo of the part for the contour stage to trace (then `shape.vertices` is unused).
+    pub image: Option<ImageInput>,
     pub params: PlanParams,
+}
+
+/// A photo of the part on a plain surface, and how to trace it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ImageInput {
+    /// The image file as given (PNG or JPEG). A CBOR byte string; base64 in JSON.
+    #[serde(with = "serde_bytes")]
+    #[schemars(with = "String", extend("contentEncoding" = "base64"))]
+    pub bytes: Vec<u8>,
+    /// Fixed grey-level threshold; `None` for Otsu's automatic one.
+    pub threshold: Option<u8>,
+    /// `auto`, `dark_on_light` or `light_on_dark`.
+    pub polarity: String,
+    /// `unique` (several similar parts are an error) or `largest`.
+    pub pick: String,
+    /// Millimetres per pixel, if results are to be in millimetres.
+    pub scale: Option<f64>,
+    /// `d_I` for the traced outline (fraction of `R_max`).
+    pub input_filter: f64,
+    /// Blobs smaller than this fraction of the largest are removed.
+    pub min_blob_fraction: f64,
 }
 
 /// The prepared object model: `S_I`, `S_0`, `S_C`, the candidates and every

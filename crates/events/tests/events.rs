@@ -53,6 +53,7 @@ fn samples() -> Vec<Event> {
                 vertices: vec![[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]],
                 center_of_mass: None,
             },
+            image: None,
             params: PlanParams::default(),
         }),
         Event::ObjectModel(om.clone()),

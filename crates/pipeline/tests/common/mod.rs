@@ -18,6 +18,7 @@ pub fn request(shape: &str, params: PlanParams) -> PlanRequest {
             vertices: file.vertices,
             center_of_mass: file.center_of_mass,
         },
+        image: None,
         params,
     }
 }
