@@ -173,7 +173,6 @@ fn builtin_names(args: &BenchArgs) -> Vec<String> {
 
 /// Direct planner vs in-process runner vs recorded runner, per part.
 fn run_pipeline(args: &BenchArgs) -> Result<()> {
-    use pushgrasp_events::{PlanRequest, ShapeInput};
     use pushgrasp_pipeline::{RunConfig, run_in_process};
     let threads = args.threads.first().copied().unwrap_or(2).max(1);
     let scratch = std::env::temp_dir().join(format!("pushgrasp-bench-{}", std::process::id()));
@@ -183,16 +182,7 @@ fn run_pipeline(args: &BenchArgs) -> Result<()> {
         let shape = crate::args::load_builtin(&name)?;
         let params = args.planner.params();
         let model = build_model(&shape, params.clone())?;
-        let request = PlanRequest {
-            shape: ShapeInput {
-                name: name.clone(),
-                units: shape.file.units.clone(),
-                vertices: shape.vertices.iter().map(|p| [p.x, p.y]).collect(),
-                center_of_mass: shape.center_of_mass.map(|p| [p.x, p.y]),
-            },
-            image: None,
-            params: params.clone(),
-        };
+        let request = shape.request(params.clone());
         let config = |record: Option<std::path::PathBuf>, i: usize| RunConfig {
             run_info: crate::run::run_info(
                 &format!("bench-{name}-{i}"),
@@ -261,7 +251,6 @@ fn run_pipeline(args: &BenchArgs) -> Result<()> {
 
 /// In-process (2 threads) vs separate processes (2 and 1 workers), per part.
 fn run_processes(args: &BenchArgs) -> Result<()> {
-    use pushgrasp_events::{PlanRequest, ShapeInput};
     use pushgrasp_pipeline::{RunConfig, run_in_process};
     use pushgrasp_processes::{SupervisorConfig, supervise};
     let exe = std::env::current_exe()?;
@@ -271,16 +260,7 @@ fn run_processes(args: &BenchArgs) -> Result<()> {
         let shape = crate::args::load_builtin(&name)?;
         let params = args.planner.params();
         let model = build_model(&shape, params.clone())?;
-        let request = PlanRequest {
-            shape: ShapeInput {
-                name: name.clone(),
-                units: shape.file.units.clone(),
-                vertices: shape.vertices.iter().map(|p| [p.x, p.y]).collect(),
-                center_of_mass: shape.center_of_mass.map(|p| [p.x, p.y]),
-            },
-            image: None,
-            params: params.clone(),
-        };
+        let request = shape.request(params.clone());
         let (mut threads, mut two, mut one) = (Vec::new(), Vec::new(), Vec::new());
         let grasps = model.candidates.len() as f64;
         // Steady-state throughput: evaluations between the first progress event and the last.

@@ -1,7 +1,7 @@
 //! The aggregate process: folds the results the workers publish and
 //! publishes progress, the stop decision and the plan result on `control`.
 
-use pushgrasp_events::{Event, Stage};
+use pushgrasp_events::Stage;
 use pushgrasp_ipc::{IpcError, IpcNode, Role, WaitLoop, Wake};
 use pushgrasp_pipeline::{AggregateStage, StageHost, StageMachine};
 
@@ -16,10 +16,8 @@ enum Source {
 }
 
 pub fn run(options: &StageOptions) -> Result<(), ProcessError> {
-    let start = crate::bootstrap::read(&mut std::io::stdin().lock())?;
-    let Event::RunInfo(info) = &start[0].0.event else {
-        unreachable!("bootstrap::read checks the first message")
-    };
+    let (start, info) = crate::bootstrap::start()?;
+    let info = &info;
     let node = IpcNode::new(&options.ipc, Role::Aggregate)?;
     let model_sub = node.model_subscriber()?;
     let results = node.results_subscriber()?;

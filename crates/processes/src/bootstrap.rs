@@ -10,6 +10,9 @@ use pushgrasp_events::{Event, Message, decode};
 
 use crate::common::ProcessError;
 
+/// A decoded start-up message with its bytes.
+pub type Received = (Message, Vec<u8>);
+
 /// Largest accepted start-up message.
 const MAX_BOOTSTRAP: usize = 64 << 20;
 
@@ -23,7 +26,7 @@ pub fn write(out: &mut impl Write, messages: &[&[u8]]) -> std::io::Result<()> {
 }
 
 /// Reads every framed message from `input` until it closes.
-pub fn read(input: &mut impl Read) -> Result<Vec<(Message, Vec<u8>)>, ProcessError> {
+pub fn read(input: &mut impl Read) -> Result<Vec<Received>, ProcessError> {
     let mut all = Vec::new();
     input
         .take(MAX_BOOTSTRAP as u64 + 1)
@@ -52,4 +55,16 @@ pub fn read(input: &mut impl Read) -> Result<Vec<(Message, Vec<u8>)>, ProcessErr
             "the first start-up message must be the run's RunInfo (is this process started by `pushgrasp plan`?)".into(),
         )),
     }
+}
+
+/// Reads this process's start-up messages from standard input; returns them
+/// with the run's identity (the first one).
+pub fn start() -> Result<(Vec<Received>, pushgrasp_events::RunInfo), ProcessError> {
+    let messages = read(&mut std::io::stdin().lock())?;
+    let Some(Event::RunInfo(info)) = messages.first().map(|(m, _)| m.event.clone()) else {
+        return Err(ProcessError::Bootstrap(
+            "no RunInfo on standard input".into(),
+        ));
+    };
+    Ok((messages, info))
 }

@@ -10,10 +10,8 @@ use pushgrasp_pipeline::{ContourStage, StageHost};
 use crate::common::{Dependencies, MAX_SLEEP, ProcessError, StageOptions, TICK, recorder};
 
 pub fn run(options: &StageOptions) -> Result<(), ProcessError> {
-    let start = crate::bootstrap::read(&mut std::io::stdin().lock())?;
-    let Event::RunInfo(info) = &start[0].0.event else {
-        unreachable!("bootstrap::read checks the first message")
-    };
+    let (start, info) = crate::bootstrap::start()?;
+    let info = &info;
     let node = IpcNode::new(&options.ipc, Role::Contour)?;
     let model_pub = node.model_publisher()?;
     let mut host = StageHost::new(

@@ -22,10 +22,8 @@ enum Source {
 }
 
 pub fn run(options: &StageOptions) -> Result<(), ProcessError> {
-    let start = crate::bootstrap::read(&mut std::io::stdin().lock())?;
-    let Event::RunInfo(info) = &start[0].0.event else {
-        unreachable!("bootstrap::read checks the first message")
-    };
+    let (start, info) = crate::bootstrap::start()?;
+    let info = &info;
     let node = IpcNode::new(&options.ipc, Role::Perturb)?;
     let model_sub = node.model_subscriber()?;
     let server = node.work_server()?;

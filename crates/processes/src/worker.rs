@@ -28,10 +28,8 @@ const NO_SERVER_LIMIT: Duration = Duration::from_secs(10);
 const GIVE_UP_AFTER: Duration = Duration::from_secs(30);
 
 pub fn run(instance: u32, options: &StageOptions) -> Result<(), ProcessError> {
-    let start = crate::bootstrap::read(&mut std::io::stdin().lock())?;
-    let Event::RunInfo(info) = &start[0].0.event else {
-        unreachable!("bootstrap::read checks the first message")
-    };
+    let (start, info) = crate::bootstrap::start()?;
+    let info = &info;
     let node = IpcNode::new(&options.ipc, Role::Worker(instance))?;
     let model_sub = node.model_subscriber()?;
     let work = node.work_client()?;
