@@ -53,7 +53,9 @@ pub fn run_info(run_id: &str, params: &PlanParams, mode: &str, workers: u32) -> 
             .duration_since(UNIX_EPOCH)
             .map(|d| d.as_nanos() as u64)
             .unwrap_or(0),
-        batch_size: 16,
+        // Leases big enough to keep round trips rare, small enough that the
+        // workers finish together: about four leases per worker, 4 to 32 each.
+        batch_size: (params.perturbations as u64 / (4 * u64::from(workers.max(1)))).clamp(4, 32),
         lease_timeout_ms: 10_000,
         progress_every: 0,
     }

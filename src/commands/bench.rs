@@ -256,6 +256,8 @@ fn run_processes(args: &BenchArgs) -> Result<()> {
     let exe = std::env::current_exe()?;
     let (mut total_threads, mut total_two, mut total_one) = (0.0, 0.0, 0.0);
     let mut startups: Vec<(f64, f64)> = Vec::new();
+    let mut recorded: Vec<f64> = Vec::new();
+    let scratch = std::env::temp_dir().join(format!("pushgrasp-bench-{}", std::process::id()));
     for name in builtin_names(args) {
         let shape = crate::args::load_builtin(&name)?;
         let params = args.planner.params();
@@ -285,16 +287,21 @@ fn run_processes(args: &BenchArgs) -> Result<()> {
                 marks.push((p.done, Instant::now()))
             })?;
             threads.push(rate(&marks));
-            for (workers, rates) in [(2u32, &mut two), (1u32, &mut one)] {
+            let mut ignored = Vec::new();
+            for (workers, rates, record) in [
+                (2u32, &mut two, false),
+                (1u32, &mut one, false),
+                (2u32, &mut ignored, true),
+            ] {
                 let config = SupervisorConfig {
                     ipc: pushgrasp_ipc::IpcConfig::unique()
                         .with_workers(workers as usize)
                         .with_model_slice(1 << 22),
                     exe: exe.clone(),
                     workers,
-                    record_dir: None,
+                    record_dir: record.then(|| scratch.clone()),
                     run_info: crate::run::run_info(
-                        &format!("bench-{i}"),
+                        &format!("bench-{name}-{i}-{workers}"),
                         &params,
                         "multi-process",
                         workers,
@@ -308,7 +315,9 @@ fn run_processes(args: &BenchArgs) -> Result<()> {
                 let run = supervise(&config, |p| marks.push((p.done, Instant::now())))?;
                 let total = start.elapsed().as_secs_f64();
                 rates.push(rate(&marks));
-                if workers == 2
+                if record {
+                    recorded.push(total);
+                } else if workers == 2
                     && let Some(s) = run.startup
                 {
                     startups.push((s.as_secs_f64(), total));
@@ -332,9 +341,12 @@ fn run_processes(args: &BenchArgs) -> Result<()> {
         total_two / total_one,
     );
     println!(
-        "start-up of a multi-process plan (spawn to first progress): median {:.1} ms; whole run median {:.1} ms",
+        "start-up of a multi-process plan (spawn to first progress): median {:.1} ms; whole run median {:.1} ms, recorded {:.1} ms ({:+.1}%)",
         1e3 * startup,
-        1e3 * total
+        1e3 * total,
+        1e3 * median(recorded.clone()),
+        100.0 * (median(recorded) / total - 1.0)
     );
+    let _ = std::fs::remove_dir_all(&scratch);
     Ok(())
 }

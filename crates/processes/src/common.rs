@@ -100,10 +100,14 @@ impl LocalInputs {
 pub struct Dependencies {
     parent: u32,
     watched: Vec<(Role, bool, u32)>,
+    calls: u32,
 }
 
-/// Consecutive polls (of [`TICK`]) a peer must be missing to count as dead.
-const MISSES_FOR_DEATH: u32 = 20;
+/// The node list is read on every this many checks (it costs a directory scan).
+const LIST_EVERY: u32 = 5;
+
+/// Consecutive node-list reads a peer must be missing from to count as dead.
+const MISSES_FOR_DEATH: u32 = 4;
 
 impl Dependencies {
     pub fn new(roles: impl IntoIterator<Item = Role>) -> Dependencies {
@@ -114,6 +118,7 @@ impl Dependencies {
                 .filter(|r| *r != Role::Plan)
                 .map(|r| (r, false, 0))
                 .collect(),
+            calls: 0,
         }
     }
 
@@ -121,6 +126,10 @@ impl Dependencies {
     pub fn check(&mut self, node: &IpcNode) -> Result<(), ProcessError> {
         if std::os::unix::process::parent_id() != self.parent {
             return Err(ProcessError::PeerDied("plan".into()));
+        }
+        self.calls += 1;
+        if !self.calls.is_multiple_of(LIST_EVERY) {
+            return Ok(());
         }
         node.cleanup_dead_nodes();
         let peers = node.peers()?;

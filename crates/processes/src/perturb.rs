@@ -95,6 +95,8 @@ pub fn run(options: &StageOptions) -> Result<(), ProcessError> {
             if let Err(e) = deps.check(&node) {
                 break Err(e);
             }
+            // Every tick: a dead worker's client disappears only after a cleanup.
+            node.cleanup_dead_nodes();
             let alive = server.connected_clients();
             let lost: Vec<(ClientId, u32)> = workers
                 .iter()
