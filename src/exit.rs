@@ -100,6 +100,24 @@ pub fn run_dir_error(error: pushgrasp_pipeline::replay::ReplayError) -> anyhow::
     }
 }
 
+/// An error and its causes on one line, each cause once: many library
+/// errors already include their cause's text in their own message, and
+/// printing the chain after it would say the same thing twice.
+pub fn describe(error: &anyhow::Error) -> String {
+    let mut line = String::new();
+    for cause in error.chain() {
+        let text = cause.to_string();
+        if line.contains(&text) {
+            continue;
+        }
+        if !line.is_empty() {
+            line.push_str(": ");
+        }
+        line.push_str(&text);
+    }
+    line
+}
+
 /// The exit code for an error chain.
 pub fn code_for(error: &anyhow::Error) -> i32 {
     if let Some(signal) = error.chain().find_map(|e| e.downcast_ref::<Interrupted>()) {
@@ -142,3 +160,36 @@ impl fmt::Display for Damaged {
 }
 
 impl std::error::Error for Damaged {}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An error that repeats its cause in its own message.
+    #[derive(Debug)]
+    struct Repeats(std::io::Error);
+
+    impl std::fmt::Display for Repeats {
+        fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            write!(f, "aggregate stage failed: {}", self.0)
+        }
+    }
+
+    impl std::error::Error for Repeats {
+        fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+            Some(&self.0)
+        }
+    }
+
+    #[test]
+    fn a_cause_already_in_the_message_is_not_printed_twice() {
+        let io = std::io::Error::other("the model is missing");
+        let error = anyhow::Error::new(Repeats(io)).context("the pipeline failed");
+        assert_eq!(
+            describe(&error),
+            "the pipeline failed: aggregate stage failed: the model is missing"
+        );
+        let plain = anyhow::anyhow!("disk full").context("could not write the log");
+        assert_eq!(describe(&plain), "could not write the log: disk full");
+    }
+}

@@ -126,7 +126,7 @@ fn main() {
     match result {
         Ok(()) => std::process::exit(exit::OK),
         Err(error) => {
-            eprintln!("error: {error:#}");
+            eprintln!("error: {}", exit::describe(&error));
             std::process::exit(exit::code_for(&error));
         }
     }

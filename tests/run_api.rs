@@ -240,3 +240,43 @@ fn the_in_process_runner_ticks_the_perturb_stage_like_the_process_does() {
     assert!(!ticks.is_empty(), "no tick in the perturb log");
     assert!(ticks.windows(2).all(|w| w[0] <= w[1]), "{ticks:?}");
 }
+
+/// Regression: the in-process runner used to hand the model to the stage
+/// inboxes one by one after the stage threads had started, so a worker's
+/// result could reach the aggregator before its model. The aggregator failed
+/// and the plan then waited for ever (about 1 pair in 100 of short plans run
+/// side by side; threads of one process did not show it, so this test runs
+/// processes that compete for the cores). Every plan must finish, and finish
+/// well; a timeout turns a hang back into a failure.
+#[test]
+fn short_in_process_plans_side_by_side_always_finish() {
+    use std::process::{Command, Stdio};
+    use std::time::{Duration, Instant};
+    let plan = |shape: &str| {
+        Command::new(env!("CARGO_BIN_EXE_pushgrasp"))
+            .args(["plan", "--in-process", "-q", "-n", "5", "--shape", shape])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    for pair in 0..400 {
+        let mut children = [plan("plug"), plan("l_bracket")];
+        let deadline = Instant::now() + Duration::from_secs(30);
+        for child in &mut children {
+            let status = loop {
+                if let Some(status) = child.try_wait().unwrap() {
+                    break status;
+                }
+                if Instant::now() > deadline {
+                    let _ = child.kill();
+                    panic!("pair {pair}: a plan did not finish within 30 s");
+                }
+                std::thread::sleep(Duration::from_millis(1));
+            };
+            let mut stderr = String::new();
+            std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut stderr).unwrap();
+            assert!(status.success(), "pair {pair}: {status}: {stderr}");
+        }
+    }
+}

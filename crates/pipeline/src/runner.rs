@@ -164,11 +164,30 @@ impl Routes {
 /// Runs one stage's loop until it finishes, is cancelled, or fails. With
 /// `clock`, the stage gets a `Tick` every [`TICK`] once it has the model, as
 /// the perturb process does, so lease timeouts mean the same in both modes.
+///
+/// A stage that fails wakes the plan loop at once, so the run ends with that
+/// error instead of waiting for stages that would never finish.
 fn stage_loop(
-    mut host: StageHost<Machine>,
+    host: StageHost<Machine>,
     inbox: Receiver<Mail>,
     routes: Routes,
     cancel: Arc<AtomicBool>,
+    clock: Option<DriverInputs>,
+) -> Result<(), RunError> {
+    let plan = routes.plan.clone();
+    let outcome = run_stage(host, inbox, routes, &cancel, clock);
+    if outcome.is_err() {
+        // Not the cancel flag: that one means the user cancelled.
+        let _ = plan.send(Mail::Shutdown);
+    }
+    outcome
+}
+
+fn run_stage(
+    mut host: StageHost<Machine>,
+    inbox: Receiver<Mail>,
+    routes: Routes,
+    cancel: &AtomicBool,
     mut clock: Option<DriverInputs>,
 ) -> Result<(), RunError> {
     let stage = host.machine().stage().name();
@@ -329,6 +348,13 @@ pub fn run_in_process(
     let core_model = model.to_model().ok();
     log_scene(&mut plan, core_model.as_ref(), None).map_err(plan_fail)?;
 
+    // The model goes into every inbox before any stage thread runs. Sent
+    // later, one receiver could react to it (a worker's results) before the
+    // main thread had handed it to the next (the aggregator, which cannot
+    // fold a result without its model): the run failed or, before stage
+    // errors ended the plan loop, hung.
+    routes.route(model_out);
+
     let result = thread::scope(|scope| -> Result<PlanResult, RunError> {
         let mut handles = Vec::new();
         {
@@ -344,7 +370,6 @@ pub fn run_in_process(
             let (r, s) = (routes.clone(), config.cancel.clone());
             handles.push(scope.spawn(move || stage_loop(host, rx, r, s, None)));
         }
-        routes.route(model_out);
 
         // The plan process's own loop: progress and the result.
         let mut outcome = Err(RunError::Lost("aggregate"));
@@ -356,7 +381,12 @@ pub fn run_in_process(
                     if let Event::Progress(p) = &message.event {
                         on_progress(p);
                     }
-                    plan.deliver_message(message, bytes).map_err(plan_fail)?;
+                    // A plan-stage error must still shut the stages down below:
+                    // the scope waits for every thread.
+                    if let Err(e) = plan.deliver_message(message, bytes) {
+                        outcome = Err(plan_fail(e));
+                        break;
+                    }
                     if let Some(r) = plan.machine().plan_result() {
                         outcome = Ok(r.clone());
                         break;
@@ -383,7 +413,6 @@ pub fn run_in_process(
             match h.join() {
                 Ok(Ok(())) => {}
                 Ok(Err(e)) => {
-                    config.cancel.store(true, Ordering::Relaxed);
                     first_error.get_or_insert(e);
                 }
                 Err(_) => {
