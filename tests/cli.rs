@@ -291,3 +291,27 @@ fn sweep_covers_the_requested_grid() {
     ]));
     assert_eq!(doc["rows"].as_array().unwrap().len(), 4);
 }
+
+/// Without a config file (none in the working directory, the home directory or
+/// /etc) iceoryx2 warns "No config file was loaded" at its first use, in every
+/// stage process. Its defaults are what pushgrasp wants, so a multi-process
+/// plan must not say so, even at the library's warning level.
+#[test]
+fn a_missing_shared_memory_config_file_is_not_reported() {
+    let home = temp_dir("no-iox2-config");
+    let out = Command::new(env!("CARGO_BIN_EXE_pushgrasp"))
+        .args(["plan", "-q", "-n", "5", "--shape", "rectangle"])
+        .current_dir(&home)
+        .env("HOME", &home)
+        .env("XDG_CONFIG_HOME", home.join(".config"))
+        .env("IOX2_LOG_LEVEL", "Warn")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        !stderr(&out).to_lowercase().contains("config"),
+        "{}",
+        stderr(&out)
+    );
+    let _ = std::fs::remove_dir_all(&home);
+}
