@@ -65,12 +65,14 @@ impl PictureArgs {
         part: &Part,
         explanation: &Explanation,
         title: &str,
+        units: &str,
     ) -> Result<()> {
         if !self.wanted() {
             return Ok(());
         }
         let options = ExplanationPicture {
             title: title.to_string(),
+            units: units.to_string(),
             ..ExplanationPicture::default()
         };
         self.write_svg(&pushgrasp_render::explanation_svg(

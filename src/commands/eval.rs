@@ -86,7 +86,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         (None, None) => format!("{}, nominal shape", shape.file.name),
     };
     args.pictures
-        .write_explanation(&part, &explanation, &title)?;
+        .write_explanation(&part, &explanation, &title, &shape.file.units)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&explanation)?);
     } else {

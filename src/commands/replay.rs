@@ -249,6 +249,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         &logged.part,
         &logged.explanation,
         &format!("grasp {grasp} on perturbation {k}"),
+        run.object_model().map_or("", |m| m.units.as_str()),
     )?;
     if args.json {
         println!(

@@ -6,7 +6,7 @@ use pushgrasp_core::{Explanation, Part, Point, Vector};
 
 use crate::color::{Rgb, fixed};
 use crate::common::{diameter, face_normal, jaw_body, jaw_one_initial, rotated, unit};
-use crate::legend::{swatch_line, swatch_rect, text_width};
+use crate::legend::{scale_bar, swatch_line, swatch_rect, text_width};
 use crate::plan::com_marker;
 use crate::svg::{Bounds, SvgWriter, Value, View, decimals_for, num};
 
@@ -19,6 +19,9 @@ pub struct ExplanationPicture {
     pub width: f64,
     /// Include the text block with every number and condition below the drawing.
     pub details: bool,
+    /// The part's length unit (`px`, `mm`, ...), printed after every length
+    /// of the text block and on the scale bar.
+    pub units: String,
 }
 
 impl Default for ExplanationPicture {
@@ -27,6 +30,7 @@ impl Default for ExplanationPicture {
             title: "explanation".to_string(),
             width: 900.0,
             details: true,
+            units: "px".to_string(),
         }
     }
 }
@@ -165,10 +169,14 @@ pub fn explanation_svg(
     }
     let world = bounds.padded(0.06 * d_max);
 
+    let unit = match options.units.trim() {
+        "" => "units",
+        u => u,
+    };
     let width = options.width.max(320.0);
     let view = View::fit(world, SIDE, HEADER, width - 2.0 * SIDE, 0.8 * width);
     let details = if options.details {
-        detail_lines(e)
+        detail_lines(e, unit)
     } else {
         Vec::new()
     };
@@ -599,6 +607,15 @@ pub fn explanation_svg(
         &e.reason,
     );
 
+    scale_bar(
+        &mut svg,
+        width - SIDE,
+        HEADER + 14.0,
+        d_max,
+        view.scale,
+        unit,
+    );
+
     // Legend row: an entry for each kind of element drawn.
     let y = HEADER + view.height_px() + 18.0;
     svg.open("g", &[("id", "legend".into())]);
@@ -715,14 +732,14 @@ struct DetailLine {
     status: Option<bool>,
 }
 
-fn detail_lines(e: &Explanation) -> Vec<DetailLine> {
+fn detail_lines(e: &Explanation, unit: &str) -> Vec<DetailLine> {
     let plain = |text: String| DetailLine {
         text,
         indent: 0,
         status: None,
     };
     let mut out = vec![plain(format!(
-        "approach through ({:.2}, {:.2}) along ({:.3}, {:.3}); jaw width {:.2}; mu = {}; shape {:?}",
+        "approach through ({:.2}, {:.2}) {unit} along ({:.3}, {:.3}); jaw width {:.2} {unit}; mu = {}; shape {:?}",
         e.approach_origin.x,
         e.approach_origin.y,
         e.approach_direction.x,
@@ -743,20 +760,20 @@ fn detail_lines(e: &Explanation) -> Vec<DetailLine> {
                 ContactKind::Flush { edge } => format!("edge {edge} flush"),
             };
             format!(
-                "1. first contact: {kind} at p = ({:.2}, {:.2}), travel {:.2}, jaw offset {:+.2}",
+                "1. first contact: {kind} at p = ({:.2}, {:.2}) {unit}, travel {:.2} {unit}, jaw offset {:+.2} {unit}",
                 c.point.x, c.point.y, c.travel, c.jaw_offset
             )
         }
     }));
     if let Some(p) = &e.push {
         out.push(plain(format!(
-            "2. push: aligned edge {} (length {:.2}), contact angle {:+.2} deg; d = {:.2}, g = {:.2}, r = {:.2}",
+            "2. push: aligned edge {} (length {:.2} {unit}), contact angle {:+.2} deg; d = {:.2}, g = {:.2}, r = {:.2} {unit}",
             p.aligned_edge, p.edge_length, p.contact_angle_deg, p.d, p.g, p.r
         )));
         out.push(DetailLine {
             indent: 1,
             ..plain(format!(
-            "b1 = {:.2}, b2 = {:.2}, g + r tan(phi) = {:.2}; jaw span [{:.2}, {:.2}], S1 = [{:.2}, {:.2}]",
+            "b1 = {:.2}, b2 = {:.2}, g + r tan(phi) = {:.2} {unit}; jaw span [{:.2}, {:.2}] {unit}, S1 = [{:.2}, {:.2}] {unit}",
             p.b1,
             p.b2,
             p.rotation_bound,
@@ -784,18 +801,20 @@ fn detail_lines(e: &Explanation) -> Vec<DetailLine> {
     }
     if let Some(c) = &e.closure {
         out.push(plain(format!(
-            "3. jaw 2: opening {:.2}, {} contact feature(s)",
+            "3. jaw 2: opening {:.2} {unit}, {} contact feature(s)",
             c.opening,
             c.checks.len()
         )));
         for check in &c.checks {
             let feature = match check.feature {
-                JawTwoFeature::Vertex { vertex, x } => format!("vertex {vertex} at x = {x:.2}"),
+                JawTwoFeature::Vertex { vertex, x } => {
+                    format!("vertex {vertex} at x = {x:.2} {unit}")
+                }
                 JawTwoFeature::JawEnd { edge, x } => {
-                    format!("jaw end on edge {edge} at x = {x:.2}")
+                    format!("jaw end on edge {edge} at x = {x:.2} {unit}")
                 }
                 JawTwoFeature::Flush { edge, lo, hi } => {
-                    format!("edge {edge} flush over [{lo:.2}, {hi:.2}]")
+                    format!("edge {edge} flush over [{lo:.2}, {hi:.2}] {unit}")
                 }
             };
             out.push(DetailLine {

@@ -1,4 +1,5 @@
-//! Legend pieces in picture pixels: the Q colour bar and key swatches.
+//! Legend pieces in picture pixels: the Q colour bar, key swatches and the
+//! scale bar.
 
 use crate::color::{fixed, q_color};
 use crate::svg::{SvgWriter, num};
@@ -160,4 +161,66 @@ fn key_label(svg: &mut SvgWriter, x: f64, y: f64, label: &str) -> f64 {
         label,
     );
     x + text_width(label, 12.0)
+}
+
+/// A scale bar ending at `right_x`, baseline `y`: a round length near a
+/// fifth of the part's diameter `d_max`, labelled in `unit`. Left out when
+/// it would be too short to read.
+pub fn scale_bar(
+    svg: &mut SvgWriter,
+    right_x: f64,
+    y: f64,
+    d_max: f64,
+    px_per_unit: f64,
+    unit: &str,
+) {
+    let length = round_length(0.2 * d_max);
+    let bar_px = length * px_per_unit;
+    if !(bar_px.is_finite() && bar_px > 4.0) {
+        return;
+    }
+    let x1 = right_x - bar_px;
+    svg.open("g", &[("id", "scale-bar".into())]);
+    svg.leaf(
+        "path",
+        &[
+            (
+                "d",
+                format!(
+                    "M {} {} v 5 h {} v -5",
+                    num(x1, 2),
+                    num(y - 5.0, 2),
+                    num(bar_px, 2)
+                )
+                .into(),
+            ),
+            ("fill", "none".into()),
+            ("stroke", fixed::TEXT.hex().into()),
+            ("stroke-width", "1.6".into()),
+        ],
+    );
+    svg.text(
+        x1 + 0.5 * bar_px,
+        y + 16.0,
+        &[
+            ("text-anchor", "middle".into()),
+            ("fill", fixed::TEXT.hex().into()),
+        ],
+        &format!("{} {unit}", num(length, 3)),
+    );
+    svg.close();
+}
+
+/// The largest 1, 2 or 5 times a power of ten not above `length` (`length`
+/// itself when it is not a positive number).
+fn round_length(length: f64) -> f64 {
+    if !(length.is_finite() && length > 0.0) {
+        return length;
+    }
+    let mag = 10f64.powf(length.log10().floor());
+    [5.0, 2.0, 1.0]
+        .into_iter()
+        .map(|m| m * mag)
+        .find(|v| *v <= length)
+        .unwrap_or(mag)
 }

@@ -4,7 +4,7 @@ use pushgrasp_core::{ObjectModel, PlanReport, Point, Vector};
 
 use crate::color::{fixed, q_color};
 use crate::common::{approach_segment, diameter, face_normal, gstar_explanation, jaw_body, unit};
-use crate::legend::{q_colour_bar, swatch_line, swatch_rect, text_width};
+use crate::legend::{q_colour_bar, scale_bar, swatch_line, swatch_rect, text_width};
 use crate::svg::{Bounds, SvgWriter, View, decimals_for, num};
 
 /// Options of [`plan_svg`].
@@ -549,42 +549,7 @@ pub fn plan_svg(model: &ObjectModel, report: &PlanReport, options: &PlanPicture)
             num(px_per_unit, 3)
         ),
     );
-    // Scale bar: a round length near a fifth of the part's diameter.
-    let bar_units = round_length(0.2 * d_max);
-    let bar_px = bar_units * px_per_unit;
-    if bar_px.is_finite() && bar_px > 4.0 {
-        let x1 = width - SIDE - bar_px;
-        let y = top + 10.0;
-        svg.open("g", &[("id", "scale-bar".into())]);
-        svg.leaf(
-            "path",
-            &[
-                (
-                    "d",
-                    format!(
-                        "M {} {} v 5 h {} v -5",
-                        num(x1, 2),
-                        num(y - 5.0, 2),
-                        num(bar_px, 2)
-                    )
-                    .into(),
-                ),
-                ("fill", "none".into()),
-                ("stroke", fixed::TEXT.hex().into()),
-                ("stroke-width", "1.6".into()),
-            ],
-        );
-        svg.text(
-            x1 + 0.5 * bar_px,
-            y + 16.0,
-            &[
-                ("text-anchor", "middle".into()),
-                ("fill", fixed::TEXT.hex().into()),
-            ],
-            &format!("{} {unit}", num(bar_units, 3)),
-        );
-        svg.close();
-    }
+    scale_bar(&mut svg, width - SIDE, top + 10.0, d_max, px_per_unit, unit);
     svg.close();
     svg.finish()
 }
@@ -679,18 +644,4 @@ pub(crate) fn com_marker(svg: &mut SvgWriter, c: Point, r: f64, stroke: f64) {
         svg.leaf("path", &[("d", path.into()), ("fill", "#000000".into())]);
     }
     svg.close();
-}
-
-/// The largest 1, 2 or 5 times a power of ten not above `length` (`length`
-/// itself when it is not a positive number).
-fn round_length(length: f64) -> f64 {
-    if !(length.is_finite() && length > 0.0) {
-        return length;
-    }
-    let mag = 10f64.powf(length.log10().floor());
-    [5.0, 2.0, 1.0]
-        .into_iter()
-        .map(|m| m * mag)
-        .find(|v| *v <= length)
-        .unwrap_or(mag)
 }

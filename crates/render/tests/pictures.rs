@@ -406,3 +406,54 @@ fn the_canvas_check_catches_a_drawing_off_the_canvas() {
         r#"<svg xmlns="http://www.w3.org/2000/svg" width="10" height="10"><rect x="5" y="5" width="20" height="2"/></svg>"#,
     );
 }
+
+/// Every length says its unit: the scale bar of both pictures and each length
+/// in the explanation's text block.
+#[test]
+fn pictures_give_lengths_in_the_parts_unit() {
+    let (model, report) = planned("l_bracket", 10);
+    let plan = plan_svg(
+        &model,
+        &report,
+        &PlanPicture {
+            units: "mm".to_string(),
+            ..PlanPicture::default()
+        },
+    );
+    let part = Part::new(model.nominal.vertices().to_vec(), model.center_of_mass);
+    let best = model.candidates.grasps()[report.best.expect("g*")];
+    let approach = Approach {
+        origin: best.point,
+        direction: best.direction,
+    };
+    let e = explain(&part, &approach, &model.push);
+    assert!(e.push.is_some() && e.closure.is_some(), "{:?}", e.outcome);
+    let explanation = explanation_svg(
+        &part,
+        &e,
+        &ExplanationPicture {
+            units: "mm".to_string(),
+            ..ExplanationPicture::default()
+        },
+    );
+    for svg in [&plan, &explanation] {
+        check_svg(svg);
+        let doc = roxmltree::Document::parse(svg).expect("xml");
+        let bar = by_id(&doc, "scale-bar").expect("a scale bar");
+        let label: String = bar.descendants().filter_map(|n| n.text()).collect();
+        assert!(label.trim().ends_with(" mm"), "{label}");
+    }
+    let doc = roxmltree::Document::parse(&explanation).expect("xml");
+    let lines: Vec<&str> = doc
+        .descendants()
+        .filter(|n| matches!(n.attribute("class"), Some("detail" | "condition")))
+        .filter_map(|n| n.text())
+        .collect();
+    let approach_line = lines.first().expect("a text block");
+    assert!(approach_line.contains("jaw width"), "{approach_line}");
+    assert!(approach_line.matches(" mm").count() >= 2, "{approach_line}");
+    for step in ["1. first contact", "2. push", "3. jaw 2"] {
+        let line = lines.iter().find(|l| l.starts_with(step)).expect(step);
+        assert!(line.contains(" mm"), "{line}");
+    }
+}
