@@ -5,11 +5,12 @@ use dxf::enums::Units;
 
 use crate::{Outline, OutlineError, OutlineOptions, arc_segments, clean_loop};
 
-/// A closed polyline of the drawing: its vertices (with bulges) in drawing units.
+/// A closed loop of the drawing: its vertices (with bulges) in drawing units.
 struct Candidate {
     layer: String,
     handle: String,
-    kind: &'static str,
+    /// `LWPOLYLINE`, `POLYLINE`, `CIRCLE`, or a chain of LINE and ARC entities.
+    kind: String,
     /// `(x, y, bulge)`: the bulge of the segment from this vertex to the next.
     vertices: Vec<(f64, f64, f64)>,
 }
@@ -39,6 +40,7 @@ pub fn read_dxf(data: &[u8], options: &OutlineOptions) -> Result<Outline, Outlin
         units => (mm_per(units)?, None),
     };
     let mut candidates = Vec::new();
+    let mut pieces = Vec::new();
     let mut open = 0usize;
     for entity in drawing.entities() {
         let layer = entity.common.layer.clone();
@@ -49,7 +51,7 @@ pub fn read_dxf(data: &[u8], options: &OutlineOptions) -> Result<Outline, Outlin
                     candidates.push(Candidate {
                         layer,
                         handle,
-                        kind: "LWPOLYLINE",
+                        kind: "LWPOLYLINE".to_string(),
                         vertices: p.vertices.iter().map(|v| (v.x, v.y, v.bulge)).collect(),
                     });
                 } else {
@@ -61,7 +63,7 @@ pub fn read_dxf(data: &[u8], options: &OutlineOptions) -> Result<Outline, Outlin
                     candidates.push(Candidate {
                         layer,
                         handle,
-                        kind: "POLYLINE",
+                        kind: "POLYLINE".to_string(),
                         vertices: p
                             .vertices()
                             .map(|v| (v.location.x, v.location.y, v.bulge))
@@ -71,9 +73,43 @@ pub fn read_dxf(data: &[u8], options: &OutlineOptions) -> Result<Outline, Outlin
                     open += 1;
                 }
             }
+            EntityType::Circle(c) if c.radius > 0.0 => {
+                let ocs = Ocs::new(c.normal.z);
+                let (x, y, r) = (c.center.x, c.center.y, c.radius);
+                let half = ocs.piece([x + r, y], [x - r, y], 1.0);
+                let other = ocs.piece([x - r, y], [x + r, y], 1.0);
+                candidates.push(Candidate {
+                    layer,
+                    handle,
+                    kind: "CIRCLE".to_string(),
+                    vertices: vec![
+                        (half.from[0], half.from[1], half.bulge),
+                        (other.from[0], other.from[1], other.bulge),
+                    ],
+                });
+            }
+            EntityType::Line(l) => pieces.push(Drawn {
+                layer,
+                handle,
+                piece: Piece {
+                    from: [l.p1.x, l.p1.y],
+                    to: [l.p2.x, l.p2.y],
+                    bulge: 0.0,
+                },
+            }),
+            EntityType::Arc(a) if a.radius > 0.0 => {
+                pieces.extend(arc_pieces(a).into_iter().map(|piece| Drawn {
+                    layer: layer.clone(),
+                    handle: handle.clone(),
+                    piece,
+                }))
+            }
             _ => {}
         }
     }
+    let (chains, open_chains) = join_chains(&pieces);
+    open += open_chains;
+    candidates.extend(chains);
     let available = || {
         if candidates.is_empty() {
             "none".to_string()
@@ -113,7 +149,7 @@ pub fn read_dxf(data: &[u8], options: &OutlineOptions) -> Result<Outline, Outlin
             1 => 0,
             0 => {
                 return Err(OutlineError::NoClosedLoop(format!(
-                    " (no closed LWPOLYLINE or POLYLINE; {open} open ones; LINE and ARC chains are not joined)"
+                    " (no closed LWPOLYLINE, POLYLINE, CIRCLE or chain of LINE and ARC entities; {open} open ones)"
                 )));
             }
             count => {
@@ -142,6 +178,144 @@ pub fn read_dxf(data: &[u8], options: &OutlineOptions) -> Result<Outline, Outlin
         source: c.name(),
         assumed,
     })
+}
+
+/// A straight (`bulge` 0) or circular piece of an outline, in drawing units;
+/// `bulge` as in a polyline (`tan(θ/4)`, positive counter-clockwise).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Piece {
+    from: [f64; 2],
+    to: [f64; 2],
+    bulge: f64,
+}
+
+impl Piece {
+    fn reversed(self) -> Piece {
+        Piece {
+            from: self.to,
+            to: self.from,
+            bulge: -self.bulge,
+        }
+    }
+}
+
+/// A LINE or ARC entity as a piece, with where it came from.
+struct Drawn {
+    layer: String,
+    handle: String,
+    piece: Piece,
+}
+
+/// An entity's object coordinate system, for flat drawings: its normal is
+/// +z (coordinates as they are) or -z, which by DXF's arbitrary-axis rule
+/// mirrors x and so reverses the sense of arcs.
+struct Ocs {
+    mirrored: bool,
+}
+
+impl Ocs {
+    fn new(normal_z: f64) -> Ocs {
+        Ocs {
+            mirrored: normal_z < 0.0,
+        }
+    }
+
+    /// The piece from `from` to `to` (object coordinates) in world coordinates.
+    fn piece(&self, from: [f64; 2], to: [f64; 2], bulge: f64) -> Piece {
+        if self.mirrored {
+            Piece {
+                from: [-from[0], from[1]],
+                to: [-to[0], to[1]],
+                bulge: -bulge,
+            }
+        } else {
+            Piece { from, to, bulge }
+        }
+    }
+}
+
+/// An ARC entity (counter-clockwise from its start to its end angle, in
+/// degrees) as one piece, or two for a full turn (a bulge cannot say 360°).
+fn arc_pieces(arc: &dxf::entities::Arc) -> Vec<Piece> {
+    let ocs = Ocs::new(arc.normal.z);
+    let (cx, cy, r) = (arc.center.x, arc.center.y, arc.radius);
+    let at = |degrees: f64| {
+        let a = degrees.to_radians();
+        [cx + r * a.cos(), cy + r * a.sin()]
+    };
+    let sweep = (arc.end_angle - arc.start_angle).rem_euclid(360.0);
+    if !sweep.is_finite() {
+        return Vec::new();
+    }
+    if sweep < 1e-9 {
+        let half = arc.start_angle + 180.0;
+        return vec![
+            ocs.piece(at(arc.start_angle), at(half), 1.0),
+            ocs.piece(at(half), at(arc.start_angle), 1.0),
+        ];
+    }
+    let bulge = (sweep.to_radians() / 4.0).tan();
+    vec![ocs.piece(at(arc.start_angle), at(arc.end_angle), bulge)]
+}
+
+/// Joins LINE and ARC pieces whose ends meet into loops, in drawing order:
+/// each loop starts at the first piece not yet used and takes, at each end,
+/// the first unused piece that starts or ends there. Returns the closed
+/// loops and how many chains stayed open.
+fn join_chains(drawn: &[Drawn]) -> (Vec<Candidate>, usize) {
+    let extent = drawn
+        .iter()
+        .flat_map(|d| d.piece.from.into_iter().chain(d.piece.to))
+        .fold(1.0_f64, |m, c| m.max(c.abs()));
+    let tolerance = 1e-9 * extent;
+    let meets = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]) <= tolerance;
+    let mut used = vec![false; drawn.len()];
+    let mut loops = Vec::new();
+    let mut open = 0;
+    for first in 0..drawn.len() {
+        if used[first] {
+            continue;
+        }
+        used[first] = true;
+        let mut chain = vec![drawn[first].piece];
+        let start = drawn[first].piece.from;
+        let closed = loop {
+            let end = chain[chain.len() - 1].to;
+            if chain.len() > 1 && meets(end, start) {
+                break true;
+            }
+            let next = (0..drawn.len()).find_map(|j| {
+                let p = drawn[j].piece;
+                match used[j] {
+                    true => None,
+                    false if meets(p.from, end) => Some((j, p)),
+                    false if meets(p.to, end) => Some((j, p.reversed())),
+                    false => None,
+                }
+            });
+            match next {
+                Some((j, p)) => {
+                    used[j] = true;
+                    chain.push(p);
+                }
+                None => break false,
+            }
+        };
+        if closed {
+            loops.push(Candidate {
+                layer: drawn[first].layer.clone(),
+                handle: drawn[first].handle.clone(),
+                kind: format!("chain of {} LINE/ARC pieces from", chain.len()),
+                vertices: chain
+                    .iter()
+                    .map(|p| (p.from[0], p.from[1], p.bulge))
+                    .collect(),
+            });
+        } else {
+            open += 1;
+        }
+    }
+    (loops, open)
 }
 
 /// Millimetres per drawing unit.

@@ -14,7 +14,8 @@
 //!   read as CSS pixels (1 px = 25.4/96 mm). usvg computes in single
 //!   precision, so coordinates are snapped to a 1 µm grid.
 //! * **DXF** through the `dxf` crate: closed `LWPOLYLINE` and `POLYLINE`
-//!   entities, arc segments (bulges) flattened to the same tolerance,
+//!   entities, `CIRCLE`s, and `LINE`/`ARC` entities whose ends meet, joined
+//!   into loops in drawing order; arc segments (bulges) flattened to the same tolerance,
 //!   `$INSUNITS` honoured (a drawing without units is read as millimetres and
 //!   says so in [`Outline::assumed`]). [`OutlineOptions::id`] picks an entity
 //!   by layer name or by handle (hex).

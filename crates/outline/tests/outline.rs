@@ -246,3 +246,146 @@ fn dxf_units_bulges_and_choices() {
     .unwrap_err();
     assert!(e.to_string().contains("1 open"), "{e}");
 }
+
+/// One DXF entity from its group codes (`code`, `value` pairs after the type).
+fn entity(kind: &str, handle: &str, layer: &str, codes: &[(i32, f64)]) -> String {
+    let mut l = vec![
+        "0".to_string(),
+        kind.into(),
+        "5".into(),
+        handle.into(),
+        "8".into(),
+        layer.into(),
+    ];
+    for (code, value) in codes {
+        l.extend([code.to_string(), value.to_string()]);
+    }
+    l.join("\n")
+}
+
+fn line(handle: &str, from: (f64, f64), to: (f64, f64)) -> String {
+    entity(
+        "LINE",
+        handle,
+        "P",
+        &[(10, from.0), (20, from.1), (11, to.0), (21, to.1)],
+    )
+}
+
+/// An ARC: centre, radius, start and end angle (degrees, counter-clockwise).
+fn arc(handle: &str, centre: (f64, f64), radius: f64, angles: (f64, f64)) -> String {
+    entity(
+        "ARC",
+        handle,
+        "P",
+        &[
+            (10, centre.0),
+            (20, centre.1),
+            (40, radius),
+            (50, angles.0),
+            (51, angles.1),
+        ],
+    )
+}
+
+#[test]
+fn dxf_line_and_arc_loops_and_circles() {
+    // The slot of `dxf_units_bulges_and_choices` as CAD programs export a
+    // sketch: lines and arcs, out of order, one line drawn backwards.
+    let slot = [
+        (0.0, 0.0, 0.0),
+        (20.0, 0.0, 1.0),
+        (20.0, 10.0, 0.0),
+        (0.0, 10.0, 1.0),
+    ];
+    let polyline = read_dxf(
+        &dxf(Some(4), &[lwpolyline("B", "P", true, &slot)]),
+        &OutlineOptions::default(),
+    )
+    .unwrap();
+    let pieces = dxf(
+        Some(4),
+        &[
+            arc("E2", (20.0, 5.0), 5.0, (270.0, 90.0)),
+            line("E1", (0.0, 0.0), (20.0, 0.0)),
+            arc("E4", (0.0, 5.0), 5.0, (90.0, 270.0)),
+            line("E3", (0.0, 10.0), (20.0, 10.0)),
+        ],
+    );
+    let chained = read_dxf(&pieces, &OutlineOptions::default()).unwrap();
+    assert_eq!(
+        chained.source,
+        "chain of 4 LINE/ARC pieces from handle E2 on layer `P`"
+    );
+    // The same loop from another starting vertex and in the same sense.
+    let mut expected = polyline.vertices.clone();
+    let start = expected
+        .iter()
+        .position(|v| *v == chained.vertices[0])
+        .expect("the chain starts on a vertex of the polyline");
+    expected.rotate_left(start);
+    assert_eq!(chained.vertices, expected);
+
+    // A circle is a loop of its own: with the slot, two loops to choose from.
+    let with_hole = dxf(
+        Some(4),
+        &[
+            lwpolyline("B", "OUTER", true, &slot),
+            entity("CIRCLE", "CC", "HOLE", &[(10, 10.0), (20, 5.0), (40, 2.0)]),
+        ],
+    );
+    let e = read_dxf(&with_hole, &OutlineOptions::default()).unwrap_err();
+    assert!(matches!(e, OutlineError::Ambiguous { count: 2, .. }), "{e}");
+    let circle = read_dxf(&with_hole, &pick("HOLE")).unwrap();
+    assert!(circle.vertices.len() > 20);
+    for &[x, y] in &circle.vertices {
+        assert!(
+            ((x - 10.0).hypot(y - 5.0) - 2.0).abs() < 0.002,
+            "({x}, {y})"
+        );
+    }
+    // An arc whose normal points down (-z) is mirrored in x, as DXF's
+    // object coordinates say: centre (-5, 0) in the drawing.
+    let mirrored = dxf(
+        Some(4),
+        &[
+            entity(
+                "ARC",
+                "A1",
+                "P",
+                &[
+                    (10, 5.0),
+                    (20, 0.0),
+                    (40, 5.0),
+                    (50, 0.0),
+                    (51, 180.0),
+                    (230, -1.0),
+                ],
+            ),
+            line("A2", (-10.0, 0.0), (0.0, 0.0)),
+        ],
+    );
+    let half_disc = read_dxf(&mirrored, &OutlineOptions::default()).unwrap();
+    assert!(
+        half_disc
+            .vertices
+            .iter()
+            .all(|&[x, y]| x <= 1e-9 && y >= -1e-9)
+    );
+    assert!(
+        half_disc
+            .vertices
+            .iter()
+            .any(|&[x, y]| (x + 5.0).abs() < 0.5 && y > 4.9)
+    );
+    // A chain that does not close is open, and said so.
+    let open = dxf(
+        Some(4),
+        &[
+            line("B1", (0.0, 0.0), (1.0, 0.0)),
+            line("B2", (1.0, 0.0), (1.0, 1.0)),
+        ],
+    );
+    let e = read_dxf(&open, &OutlineOptions::default()).unwrap_err();
+    assert!(e.to_string().contains("1 open"), "{e}");
+}
