@@ -7,6 +7,12 @@
 //!
 //! The tolerance is inclusive and padded by a tiny absolute epsilon, so a
 //! distance of zero still merges exactly collinear edges.
+//!
+//! Every cut costs one RDP run, so trying all `n` of them is quadratic. Up to
+//! [`ALL_CUTS_UP_TO`] vertices every edge is tried; denser outlines try
+//! [`DENSE_CUTS`] evenly spaced cuts (edge 0 among them). Each cut gives a valid
+//! simplification within the tolerance, so only the vertex count of the
+//! result can differ from trying them all.
 
 use crate::geometry::{self, Point};
 use crate::polygon::Polygon;
@@ -24,6 +30,21 @@ pub struct Filtered {
 
 /// Relative padding that makes the distance comparison robust at `d = 0`.
 const EPS_RELATIVE: f64 = 1e-9;
+
+/// Outlines with at most this many vertices try every edge as the cut.
+pub const ALL_CUTS_UP_TO: usize = 2048;
+
+/// How many cuts denser outlines try: edges `floor(c * n / DENSE_CUTS)`.
+pub const DENSE_CUTS: usize = 16;
+
+/// The cuts [`filter_polygon`] tries for an outline of `n` vertices, ascending.
+pub fn cuts(n: usize) -> Vec<usize> {
+    if n <= ALL_CUTS_UP_TO {
+        (0..n).collect()
+    } else {
+        (0..DENSE_CUTS).map(|c| c * n / DENSE_CUTS).collect()
+    }
+}
 
 /// Simplifies `polygon`, removing vertices within `distance_fraction * R_max`
 /// of the simplified outline.
@@ -49,7 +70,7 @@ pub fn filter_polygon(polygon: &Polygon, distance_fraction: f64) -> Filtered {
     let mut best: Option<Vec<usize>> = None;
     let mut chain: Vec<usize> = Vec::with_capacity(n);
     let mut keep = vec![false; n];
-    for cut in 0..n {
+    for cut in cuts(n) {
         chain.clear();
         chain.extend((1..=n).map(|j| (cut + j) % n));
         rdp(v, &chain, threshold, &mut keep);
@@ -164,6 +185,26 @@ mod tests {
         ]);
         assert_eq!(filter_polygon(&p, 0.0).polygon.len(), 5);
         assert_eq!(filter_polygon(&p, 0.02).polygon.len(), 4);
+    }
+
+    #[test]
+    fn dense_outlines_try_evenly_spaced_cuts() {
+        assert_eq!(cuts(5), vec![0, 1, 2, 3, 4]);
+        let dense = cuts(10_000);
+        assert_eq!(dense.len(), DENSE_CUTS);
+        assert_eq!(dense[0], 0);
+        assert!(dense.windows(2).all(|w| w[1] - w[0] == 625));
+        // A dense circle keeps every vertex at d = 0 and loses most at d = 0.01.
+        let circle: Vec<Point> = (0..5000)
+            .map(|i| {
+                let a = i as f64 * std::f64::consts::TAU / 5000.0;
+                Point::new(100.0 * a.cos(), 100.0 * a.sin())
+            })
+            .collect();
+        let p = Polygon::new(&circle).unwrap();
+        assert_eq!(filter_polygon(&p, 0.0).polygon.len(), 5000);
+        let coarse = filter_polygon(&p, 0.01);
+        assert!(coarse.polygon.len() < 100, "{}", coarse.polygon.len());
     }
 
     #[test]

@@ -145,6 +145,40 @@ pub fn first_self_intersection(vertices: &[Point]) -> Option<(usize, usize)> {
     }
 }
 
+/// Whether the closed polygon `vertices` is not simple: exactly
+/// `first_self_intersection(vertices).is_some()`, but a badly tangled outline
+/// (a dense one under noise) is usually caught by a first pass over pairs of
+/// nearby edges, before any grid is built.
+pub fn is_self_intersecting(vertices: &[Point]) -> bool {
+    let n = vertices.len();
+    if n > GRID_THRESHOLD {
+        for j in 1..n {
+            if newest_edge_conflicts(&vertices[..=j], j - 1, LOCAL_WINDOW) {
+                return true;
+            }
+        }
+    }
+    first_self_intersection(vertices).is_some()
+}
+
+/// How many earlier edges [`is_self_intersecting`]'s first pass (and the
+/// planner's abandoned draws) test each edge against.
+pub const LOCAL_WINDOW: usize = 8;
+
+/// For the open chain `prefix` (vertices `0..=m`), whether its last edge
+/// `m - 1` (from vertex `m - 1` to `m`) conflicts, in the sense of
+/// [`first_self_intersection`], with one of the `window` edges before it.
+/// `last` must be `m - 1`. Every edge of the chain is also an edge of any
+/// closed polygon that begins with it and has more than `m + 1` vertices, and
+/// the pairs tested here are never that polygon's closing pair, so a conflict
+/// found here is one of the closed polygon's.
+pub fn newest_edge_conflicts(prefix: &[Point], last: usize, window: usize) -> bool {
+    if prefix.len() < 3 || last + 2 != prefix.len() {
+        return false;
+    }
+    (last.saturating_sub(window)..last).any(|i| edges_conflict(prefix, i, last))
+}
+
 /// Below this many edges the pairwise test is faster than building a grid.
 const GRID_THRESHOLD: usize = 64;
 

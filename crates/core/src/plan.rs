@@ -9,7 +9,7 @@ use crate::mechanics::part::{Part, ShapeValidity};
 use crate::mechanics::{Outcome, Scratch, Verdict, evaluate_shape};
 use crate::model::{InvalidShapes, MAX_DRAW_ATTEMPTS, ObjectModel};
 use crate::quality::{Convergence, GraspQuality, QualityAccumulator};
-use crate::uncertainty::{Perturbation, perturb_attempt};
+use crate::uncertainty::{Perturbation, perturb_attempt, perturb_attempt_unless};
 
 /// The evaluation of every candidate on one perturbed shape.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -26,9 +26,13 @@ pub struct ShapeEvaluation {
     pub outcomes: Vec<Outcome>,
 }
 
+/// Outlines with more vertices than this abandon a redrawn perturbation as
+/// soon as its vertices drawn so far tangle (see [`ObjectModel::perturbation`]).
+const ABANDON_DRAWS_FROM_VERTICES: usize = 64;
+
 /// Whether `vertices` (in the nominal order) form a simple counter-clockwise polygon.
 pub fn shape_validity(vertices: &[Point]) -> ShapeValidity {
-    if geometry::first_self_intersection(vertices).is_some() {
+    if geometry::is_self_intersecting(vertices) {
         ShapeValidity::SelfIntersecting
     } else if geometry::signed_area(vertices) <= 0.0 {
         ShapeValidity::Inverted
@@ -55,26 +59,50 @@ impl ObjectModel {
                 attempt,
             )
         };
-        let mut shape = draw(0);
-        if self.params.invalid_shapes == InvalidShapes::Resample {
-            for attempt in 1..MAX_DRAW_ATTEMPTS {
-                if shape_validity(&shape.vertices) == ShapeValidity::Simple {
-                    break;
+        if self.params.invalid_shapes != InvalidShapes::Resample {
+            return draw(0);
+        }
+        let dense = self.nominal.len() > ABANDON_DRAWS_FROM_VERTICES;
+        for attempt in 0..MAX_DRAW_ATTEMPTS - 1 {
+            let shape = if dense {
+                // A draw that tangles early cannot be simple: stop drawing it.
+                match perturb_attempt_unless(
+                    self.nominal.vertices(),
+                    self.center_of_mass,
+                    &self.uncertainty,
+                    self.params.seed,
+                    k,
+                    attempt,
+                    |prefix| {
+                        geometry::newest_edge_conflicts(
+                            prefix,
+                            prefix.len().saturating_sub(2),
+                            geometry::LOCAL_WINDOW,
+                        )
+                    },
+                ) {
+                    Some(shape) => shape,
+                    None => continue,
                 }
-                shape = draw(attempt);
+            } else {
+                draw(attempt)
+            };
+            if shape_validity(&shape.vertices) == ShapeValidity::Simple {
+                return shape;
             }
         }
-        shape
+        // The last attempt is kept whatever it is.
+        draw(MAX_DRAW_ATTEMPTS - 1)
     }
 
     /// Evaluates every candidate on `perturbation`.
     pub fn evaluate(&self, perturbation: &Perturbation, scratch: &mut Scratch) -> ShapeEvaluation {
-        let part = Part::new(perturbation.vertices.clone(), perturbation.center_of_mass);
-        let validity = part.validity();
+        let validity = shape_validity(&perturbation.vertices);
         let mut outcomes = vec![Outcome::failed(Verdict::InvalidShape); self.candidates.len()];
         if validity == ShapeValidity::Simple
             || self.params.invalid_shapes == InvalidShapes::Evaluate
         {
+            let part = Part::new(perturbation.vertices.clone(), perturbation.center_of_mass);
             evaluate_shape(&self.candidates, &part, &self.push, scratch, &mut outcomes);
         }
         ShapeEvaluation {

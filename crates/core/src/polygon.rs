@@ -166,12 +166,7 @@ impl Polygon {
             .iter()
             .map(|v| (v - centroid).norm())
             .fold(0.0, f64::max);
-        let mut max_diameter: f64 = 0.0;
-        for (i, a) in vertices.iter().enumerate() {
-            for b in &vertices[i + 1..] {
-                max_diameter = max_diameter.max((a - b).norm());
-            }
-        }
+        let max_diameter = max_vertex_distance(&vertices);
         Polygon {
             vertices,
             area,
@@ -315,9 +310,114 @@ fn bounding_extent(vertices: &[Point]) -> f64 {
     (hi - lo).norm().max(f64::MIN_POSITIVE)
 }
 
+/// Up to this many vertices `D_max` is the largest distance over all pairs.
+const ALL_PAIRS_DIAMETER_UP_TO: usize = 2048;
+
+/// `D_max`: the largest distance between two vertices. Small outlines test
+/// every pair; larger ones only the antipodal pairs of their convex hull (the
+/// farthest pair of a point set is always one), found by rotating calipers.
+pub(crate) fn max_vertex_distance(vertices: &[Point]) -> f64 {
+    if vertices.len() <= ALL_PAIRS_DIAMETER_UP_TO {
+        all_pairs_max_distance(vertices)
+    } else {
+        hull_max_distance(vertices)
+    }
+}
+
+fn all_pairs_max_distance(vertices: &[Point]) -> f64 {
+    let mut max: f64 = 0.0;
+    for (i, a) in vertices.iter().enumerate() {
+        for b in &vertices[i + 1..] {
+            max = max.max((a - b).norm());
+        }
+    }
+    max
+}
+
+/// The convex hull, counter-clockwise, without collinear points (monotone chain).
+fn convex_hull(points: &[Point]) -> Vec<Point> {
+    let mut sorted: Vec<Point> = points.to_vec();
+    sorted.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)));
+    sorted.dedup();
+    if sorted.len() < 3 {
+        return sorted;
+    }
+    let mut hull: Vec<Point> = Vec::with_capacity(2 * sorted.len());
+    for pass in 0..2 {
+        let start = hull.len();
+        let chain = |p: Point, hull: &mut Vec<Point>| {
+            while hull.len() >= start + 2
+                && geometry::orient(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0
+            {
+                hull.pop();
+            }
+            hull.push(p);
+        };
+        if pass == 0 {
+            sorted.iter().for_each(|&p| chain(p, &mut hull));
+        } else {
+            sorted.iter().rev().for_each(|&p| chain(p, &mut hull));
+        }
+        // The last point of each chain is the first of the next.
+        hull.pop();
+    }
+    hull
+}
+
+fn hull_max_distance(vertices: &[Point]) -> f64 {
+    let hull = convex_hull(vertices);
+    let h = hull.len();
+    if h < 3 {
+        return all_pairs_max_distance(&hull);
+    }
+    let area = |i: usize, j: usize, k: usize| {
+        geometry::orient(hull[i % h], hull[j % h], hull[k % h]).abs()
+    };
+    let mut max: f64 = 0.0;
+    let mut j = 1;
+    for i in 0..h {
+        // Advance to the vertex farthest from the line of edge (i, i + 1).
+        let mut steps = 0;
+        while steps < h && area(i, i + 1, j + 1) > area(i, i + 1, j) {
+            j += 1;
+            steps += 1;
+        }
+        for (a, b) in [(i, j), (i + 1, j), (i, j + 1), (i + 1, j + 1)] {
+            max = max.max((hull[a % h] - hull[b % h]).norm());
+        }
+    }
+    max
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn hull_diameter_equals_the_all_pairs_one() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for case in 0..200 {
+            let n = 3 + case * 7 % 500;
+            let points: Vec<Point> = (0..n)
+                .map(|i| {
+                    if case % 2 == 0 {
+                        Point::new(rng.random::<f64>() * 300.0, rng.random::<f64>() * 100.0)
+                    } else {
+                        // On a wobbly circle: every point is (nearly) on the hull.
+                        let t = std::f64::consts::TAU * i as f64 / n as f64;
+                        let r = 100.0 + rng.random::<f64>();
+                        Point::new(r * t.cos(), r * t.sin())
+                    }
+                })
+                .collect();
+            assert_eq!(
+                hull_max_distance(&points),
+                all_pairs_max_distance(&points),
+                "case {case}"
+            );
+        }
+    }
 
     #[test]
     fn huge_coordinates_are_out_of_range_not_collinear() {

@@ -213,29 +213,50 @@ pub fn perturb_attempt(
     k: u64,
     attempt: u32,
 ) -> Perturbation {
+    match perturb_attempt_unless(vertices, com, uncertainty, seed, k, attempt, |_| false) {
+        Some(p) => p,
+        None => unreachable!("a draw that is never abandoned always completes"),
+    }
+}
+
+/// [`perturb_attempt`], abandoned (`None`) as soon as `abandon` holds for the
+/// vertices drawn so far: it is called after each vertex with the prefix
+/// drawn up to it. A completed draw is exactly [`perturb_attempt`]'s (same
+/// generator, same order of draws, same density sum), so a caller that only
+/// abandons draws it would discard anyway changes no result.
+pub fn perturb_attempt_unless(
+    vertices: &[Point],
+    com: Point,
+    uncertainty: &Uncertainty,
+    seed: u64,
+    k: u64,
+    attempt: u32,
+    mut abandon: impl FnMut(&[Point]) -> bool,
+) -> Option<Perturbation> {
     let mut rng = perturbation_attempt_rng(seed, k, attempt);
     let mut draw = |sigma: f64| -> (Vector, f64) {
         let z = Vector::new(rng.sample(StandardNormal), rng.sample(StandardNormal));
         (z * sigma, log_density_2d(z, sigma))
     };
     let mut log_density = 0.0;
-    let perturbed = vertices
-        .iter()
-        .map(|v| {
-            let (offset, ld) = draw(uncertainty.sigma_vertex);
-            log_density += ld;
-            v + offset
-        })
-        .collect();
+    let mut perturbed = Vec::with_capacity(vertices.len());
+    for v in vertices {
+        let (offset, ld) = draw(uncertainty.sigma_vertex);
+        log_density += ld;
+        perturbed.push(v + offset);
+        if abandon(&perturbed) {
+            return None;
+        }
+    }
     let (offset, ld) = draw(uncertainty.sigma_com);
     log_density += ld;
-    Perturbation {
+    Some(Perturbation {
         index: k,
         vertices: perturbed,
         center_of_mass: com + offset,
         log_density,
         redraws: attempt,
-    }
+    })
 }
 
 /// Log density of an isotropic 2D Gaussian offset `z * sigma` (z standard normal).

@@ -210,3 +210,164 @@ proptest! {
         );
     }
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 300, ..ProptestConfig::default() })]
+
+    /// The quick local pass of `is_self_intersecting` never changes the answer.
+    #[test]
+    fn self_intersection_verdict_matches_the_pairwise_reference(
+        n in 3usize..400,
+        wobble in prop_oneof![Just(0.0), 0.0..5.0f64, 5.0..80.0f64],
+        seed in any::<u64>(),
+        spike in proptest::bool::weighted(0.1),
+    ) {
+        let outline = wobbly_outline(n, wobble, seed, spike);
+        prop_assert_eq!(
+            pushgrasp_core::geometry::is_self_intersecting(&outline),
+            pushgrasp_core::geometry::first_self_intersection_quadratic(&outline).is_some()
+        );
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 200, ..ProptestConfig::default() })]
+
+    /// The edge-index searches (used for dense outlines) change no verdict:
+    /// here forced on small star-shaped parts, against the reference.
+    #[test]
+    fn indexed_evaluation_matches_reference(
+        polygon in star_polygon(),
+        com_offset in (-30.0..30.0f64, -30.0..30.0f64),
+        width in 0.05..0.6f64,
+        friction in 0.2..1.5f64,
+        rho in 1.0..6.0f64,
+        sigma in 0.0..12.0f64,
+        seed in any::<u64>(),
+    ) {
+        let com = polygon.centroid() + pushgrasp_core::Vector::new(com_offset.0, com_offset.1);
+        let candidates = generate_candidates(&polygon, &polygon, rho, &approach_angles(5, 15f64.to_radians()));
+        let params = push_params(&polygon, width, friction);
+        let uncertainty = Uncertainty { sigma_vertex: sigma, sigma_com: 2.0 * sigma };
+        let mut scratch = Scratch::default();
+        for k in 0..4 {
+            let shape = perturb(polygon.vertices(), com, &uncertainty, seed, k);
+            let part = Part::with_index(shape.vertices, shape.center_of_mass);
+            let mut fast = vec![Outcome::failed(Verdict::InvalidShape); candidates.len()];
+            evaluate_shape(&candidates, &part, &params, &mut scratch, &mut fast);
+            let reference = evaluate_reference(&candidates, &part, &params);
+            prop_assert_eq!(fast, reference);
+        }
+    }
+}
+
+/// `polygon` with every edge cut into `pieces` nearly collinear pieces (each
+/// new vertex moved by up to `jitter`): a dense outline that keeps the
+/// polygon's corners, so every mechanics condition still comes up.
+fn subdivided(polygon: &Polygon, pieces: usize, jitter: f64, seed: u64) -> Vec<Point> {
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let v = polygon.vertices();
+    let mut out = Vec::with_capacity(v.len() * pieces);
+    for i in 0..v.len() {
+        let (a, b) = (v[i], v[(i + 1) % v.len()]);
+        for p in 0..pieces {
+            let t = p as f64 / pieces as f64;
+            let wobble = if p == 0 {
+                0.0
+            } else {
+                jitter * (rng.random::<f64>() - 0.5)
+            };
+            out.push(a + (b - a) * t + pushgrasp_core::Vector::new(wobble, -wobble));
+        }
+    }
+    out
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 16, ..ProptestConfig::default() })]
+
+    /// Dense outlines (hundreds of vertices, indexed by `Part::new` itself):
+    /// the indexed fast path gives the reference's verdicts, on the outline
+    /// itself and on perturbations small enough to stay simple.
+    #[test]
+    fn dense_outlines_match_reference(
+        polygon in star_polygon(),
+        pieces in 20usize..60,
+        jitter in prop_oneof![Just(0.0), 0.0..0.05f64],
+        com_offset in (-30.0..30.0f64, -30.0..30.0f64),
+        width in 0.05..0.6f64,
+        seed in any::<u64>(),
+    ) {
+        let outline = subdivided(&polygon, pieces, jitter, seed);
+        prop_assume!(outline.len() >= pushgrasp_core::mechanics::part::INDEXED_FROM_VERTICES);
+        let com = polygon.centroid() + pushgrasp_core::Vector::new(com_offset.0, com_offset.1);
+        let candidates = generate_candidates(&polygon, &polygon, 2.0, &approach_angles(5, 15f64.to_radians()));
+        let params = push_params(&polygon, width, 0.7);
+        let mut scratch = Scratch::default();
+        let uncertainty = Uncertainty { sigma_vertex: 1e-4, sigma_com: 5.0 };
+        for k in 0..3 {
+            let (vertices, com) = if k == 0 {
+                (outline.clone(), com)
+            } else {
+                let shape = perturb(&outline, com, &uncertainty, seed, k);
+                (shape.vertices, shape.center_of_mass)
+            };
+            let part = Part::new(vertices, com);
+            prop_assert!(part.index().is_some());
+            let mut fast = vec![Outcome::failed(Verdict::InvalidShape); candidates.len()];
+            evaluate_shape(&candidates, &part, &params, &mut scratch, &mut fast);
+            let reference = evaluate_reference(&candidates, &part, &params);
+            prop_assert_eq!(fast, reference);
+        }
+    }
+}
+
+/// An abandoned draw changes nothing: the dense planner's perturbations are
+/// those of drawing every attempt in full and keeping the first simple one.
+#[test]
+fn abandoned_draws_give_the_same_perturbations() {
+    use pushgrasp_core::perturb_attempt;
+    let outline = wobbly_outline(300, 0.5, 7, false);
+    for sigma in [
+        SigmaSpec::Absolute(0.05),
+        SigmaSpec::Absolute(0.4),
+        SigmaSpec::Absolute(3.0),
+    ] {
+        let params = PlanParams {
+            density: 0.5,
+            angle_count: 1,
+            vertex_sigma: sigma,
+            ..PlanParams::default()
+        };
+        let model = ObjectModel::build(&outline, None, params).unwrap();
+        for k in 0..12 {
+            let expected = (0..10)
+                .map(|a| {
+                    perturb_attempt(
+                        model.nominal.vertices(),
+                        model.center_of_mass,
+                        &model.uncertainty,
+                        model.params.seed,
+                        k,
+                        a,
+                    )
+                })
+                .find(|p| {
+                    pushgrasp_core::plan::shape_validity(&p.vertices)
+                        == pushgrasp_core::ShapeValidity::Simple
+                })
+                .unwrap_or_else(|| {
+                    perturb_attempt(
+                        model.nominal.vertices(),
+                        model.center_of_mass,
+                        &model.uncertainty,
+                        model.params.seed,
+                        k,
+                        9,
+                    )
+                });
+            assert_eq!(model.perturbation(k), expected, "{sigma} k={k}");
+        }
+    }
+}

@@ -19,6 +19,7 @@
 //! [`EdgeFrame`]: the shape is transformed into the edge's frame once, and each
 //! configuration only scans its span.
 
+use super::index::{EdgeIndex, SearchScratch};
 use super::part::Part;
 use super::push::PushGeometry;
 use crate::geometry::Point;
@@ -318,6 +319,33 @@ pub fn closure_verdict(
             }
         }
     }
+    judge_features(
+        seen,
+        top,
+        part,
+        push,
+        friction,
+        tolerance,
+        on_edges,
+        |edge| frame.normal_y[edge],
+    )
+}
+
+/// The verdict from jaw 2's features `seen` and their top height `top`
+/// (shared by [`closure_verdict`] and [`closure_verdict_indexed`]).
+/// `normal_y(f)` is edge `f`'s inward normal dotted with the frame's normal.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn judge_features(
+    seen: &[(f64, JawTwoFeature)],
+    top: f64,
+    part: &Part,
+    push: &PushGeometry,
+    friction: f64,
+    tolerance: f64,
+    on_edges: &mut Vec<(usize, f64)>,
+    normal_y: impl Fn(usize) -> f64,
+) -> Result<(), ClosureFailure> {
     if top.is_nan() || top <= tolerance {
         return Err(ClosureFailure::NothingBetweenJaws);
     }
@@ -337,7 +365,7 @@ pub fn closure_verdict(
                 on_edges.push((vertex, x));
             }
             JawTwoFeature::JawEnd { edge, x } => {
-                if -frame.normal_y[edge] >= cos_cone && opposite(x) {
+                if -normal_y(edge) >= cos_cone && opposite(x) {
                     return Ok(());
                 }
                 on_edges.push((edge, x));
@@ -350,11 +378,81 @@ pub fn closure_verdict(
         let ((e1, x1), (e2, x2)) = (pair[0], pair[1]);
         if e1 == e2
             && x2 > x1
-            && -frame.normal_y[e1] >= cos_cone
+            && -normal_y(e1) >= cos_cone
             && x1.max(s1_lo) <= x2.min(s1_hi) + tolerance
         {
             return Ok(());
         }
     }
     Err(ClosureFailure::NotClosed)
+}
+
+/// [`closure_verdict`] for a part with an [`EdgeIndex`], without building an
+/// [`EdgeFrame`]: heights and positions in the frame of edge `edge` are
+/// computed for the vertices of visited edges only, with exactly the
+/// arithmetic of [`EdgeFrame::new`]. Leaves are visited by descending upper
+/// bound of their boxes' height, skipping boxes that lie wholly outside the
+/// span; a box is skipped only when its bound, beyond the index's allowance,
+/// proves it holds nothing jaw 2 can touch, so the verdict is that of the full scan.
+#[allow(clippy::too_many_arguments)]
+pub fn closure_verdict_indexed(
+    index: &EdgeIndex,
+    part: &Part,
+    edge: usize,
+    push: &PushGeometry,
+    friction: f64,
+    tolerance: f64,
+    scratch: &mut ClosureScratch,
+    search: &mut SearchScratch,
+) -> Result<(), ClosureFailure> {
+    let (lo, hi) = push.jaw_span;
+    let e = part.edges()[edge];
+    let (origin, tangent, normal) = (e.start, e.tangent, e.inward_normal);
+    let verts = part.vertices();
+    let n = verts.len();
+    let xy = |i: usize| {
+        let w = verts[i] - origin;
+        (w.dot(&tangent), w.dot(&normal))
+    };
+    let slack = index.allowance(origin);
+    // At least `1e-12` of the largest height, as `ClosureScratch::prepare` uses.
+    let margin = 1e-12 * (index.extent() + origin.x.abs() + origin.y.abs()) * (1.0 + 1e-9);
+    let (o_t, o_n) = (origin.coords.dot(&tangent), origin.coords.dot(&normal));
+    let ClosureScratch { seen, on_edges, .. } = scratch;
+    seen.clear();
+    let mut top = f64::NEG_INFINITY;
+    index.ascending(
+        search,
+        |b| {
+            if b.max_along(tangent) - o_t < lo - slack || b.min_along(tangent) - o_t > hi + slack {
+                None
+            } else {
+                // Descending height is ascending negated height.
+                Some(-(b.max_along(normal) - o_n + slack))
+            }
+        },
+        |edges| {
+            for i in edges {
+                let (a, b) = (xy(i), xy(if i + 1 == n { 0 } else { i + 1 }));
+                if a.1.max(b.1) < top - tolerance - margin {
+                    continue;
+                }
+                if a.0 >= lo && a.0 <= hi {
+                    top = top.max(a.1);
+                    seen.push((a.1, JawTwoFeature::Vertex { vertex: i, x: a.0 }));
+                }
+                for side in [lo, hi] {
+                    if (a.0 - side) * (b.0 - side) < 0.0 {
+                        let h = height_at(a, b, side);
+                        top = top.max(h);
+                        seen.push((h, JawTwoFeature::JawEnd { edge: i, x: side }));
+                    }
+                }
+            }
+            -(top - tolerance - margin - slack)
+        },
+    );
+    judge_features(seen, top, part, push, friction, tolerance, on_edges, |f| {
+        part.edges()[f].inward_normal.dot(&normal)
+    })
 }

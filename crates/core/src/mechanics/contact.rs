@@ -10,6 +10,7 @@
 //! vertex inside the strip or where an edge crosses one of the strip's sides
 //! (a jaw end touching an edge).
 
+use super::index::{EdgeIndex, SearchScratch};
 use super::part::Part;
 use crate::geometry::{Point, Vector, perp};
 
@@ -166,7 +167,18 @@ pub fn first_contact_projected(
             push(Feature::Crossing(i, JawEnd::Minus));
         }
     }
-    finish_contact(part, approach, s, lat, s0, lat0, hw, best, &found, count)
+    finish_contact(
+        part,
+        approach,
+        |i| s[i],
+        |i| lat[i],
+        s0,
+        lat0,
+        hw,
+        best,
+        &found,
+        count,
+    )
 }
 
 /// Shared end of both first-contact searches: classifies the features found
@@ -177,8 +189,8 @@ pub fn first_contact_projected(
 fn finish_contact(
     part: &Part,
     approach: &Approach,
-    s: &[f64],
-    lat: &[f64],
+    s: impl Fn(usize) -> f64,
+    lat: impl Fn(usize) -> f64,
     s0: f64,
     lat0: f64,
     hw: f64,
@@ -186,7 +198,7 @@ fn finish_contact(
     found: &[Feature; 4],
     count: usize,
 ) -> Result<FirstContact, ContactFailure> {
-    let n = s.len();
+    let n = part.len();
     let features = &found[..count.min(found.len())];
     let kind = match (count, features) {
         (1, [Feature::Vertex(v)]) => ContactKind::Vertex { vertex: *v },
@@ -207,9 +219,9 @@ fn finish_contact(
     let contact = match kind {
         ContactKind::Vertex { vertex } => FirstContact {
             kind,
-            travel: s[vertex] - s0,
+            travel: s(vertex) - s0,
             point: part.vertices()[vertex],
-            jaw_offset: lat[vertex] - lat0,
+            jaw_offset: lat(vertex) - lat0,
         },
         ContactKind::JawEnd { end, .. } => {
             let offset = match end {
@@ -226,7 +238,7 @@ fn finish_contact(
         ContactKind::Flush { edge } => {
             // Middle of the part of the edge inside the strip.
             let j = (edge + 1) % n;
-            let (la, lb) = (lat[edge] - lat0, lat[j] - lat0);
+            let (la, lb) = (lat(edge) - lat0, lat(j) - lat0);
             let lo = la.min(lb).max(-hw);
             let hi = la.max(lb).min(hw);
             let mid = 0.5 * (lo + hi);
@@ -307,7 +319,105 @@ pub fn first_contact_ordered(
         }
     }
     // The classification depends on the set of features only, not on their order.
-    finish_contact(part, approach, s, lat, s0, lat0, hw, best, &found, count)
+    finish_contact(
+        part,
+        approach,
+        |i| s[i],
+        |i| lat[i],
+        s0,
+        lat0,
+        hw,
+        best,
+        &found,
+        count,
+    )
+}
+
+/// [`first_contact_ordered`] for a part with an [`EdgeIndex`]: the same
+/// search, but only over the leaves of the index whose box meets the strip,
+/// in ascending order of their boxes' lower bound along `u`, and with each
+/// vertex projected when its edge is visited (`s = v . u`, `lat = v . l`,
+/// exactly as the group projections). A box is skipped only when its bound,
+/// less the index's allowance, proves that none of its edges can hold a
+/// feature within the tolerance of the final minimum, so the features found
+/// within the tolerance, and hence the contact, are those of the full scan.
+#[allow(clippy::too_many_arguments)]
+pub fn first_contact_indexed(
+    part: &Part,
+    index: &EdgeIndex,
+    approach: &Approach,
+    lateral: Vector,
+    s0: f64,
+    lat0: f64,
+    half_width: f64,
+    tolerance: f64,
+    margin: f64,
+    seen: &mut Vec<(f64, Feature)>,
+    search: &mut SearchScratch,
+) -> Result<FirstContact, ContactFailure> {
+    let (u, l) = (approach.direction, lateral);
+    let verts = part.vertices();
+    let n = verts.len();
+    let hw = half_width;
+    let s_of = |i: usize| verts[i].coords.dot(&u);
+    let lat_of = |i: usize| verts[i].coords.dot(&l);
+    let slack = index.allowance(Point::new(s0, lat0)) + 1e-9 * hw;
+    let (strip_lo, strip_hi) = (lat0 - hw - slack, lat0 + hw + slack);
+    seen.clear();
+    let mut best = f64::INFINITY;
+    index.ascending(
+        search,
+        |b| {
+            if b.max_along(l) < strip_lo || b.min_along(l) > strip_hi {
+                None
+            } else {
+                Some(b.min_along(u) - slack)
+            }
+        },
+        |edges| {
+            for i in edges {
+                let j = if i + 1 == n { 0 } else { i + 1 };
+                let (si, sj) = (s_of(i), s_of(j));
+                if si.min(sj) - s0 > best + tolerance + margin {
+                    continue;
+                }
+                let (sa, la, lb) = (si - s0, lat_of(i) - lat0, lat_of(j) - lat0);
+                if la.abs() <= hw {
+                    best = best.min(sa);
+                    seen.push((sa, Feature::Vertex(i)));
+                }
+                if crosses(la, lb, hw) {
+                    let travel = crossing_travel(sa, sj - s0, la, lb, hw);
+                    best = best.min(travel);
+                    seen.push((travel, Feature::Crossing(i, JawEnd::Plus)));
+                }
+                if crosses(la, lb, -hw) {
+                    let travel = crossing_travel(sa, sj - s0, la, lb, -hw);
+                    best = best.min(travel);
+                    seen.push((travel, Feature::Crossing(i, JawEnd::Minus)));
+                }
+            }
+            // Boxes whose lower bound lies beyond this cannot matter.
+            s0 + best + tolerance + margin + slack
+        },
+    );
+    if !best.is_finite() {
+        return Err(ContactFailure::Missed);
+    }
+    let limit = best + tolerance;
+    let mut found = [Feature::Vertex(0); 4];
+    let mut count = 0usize;
+    for &(travel, feature) in seen.iter() {
+        if travel <= limit {
+            if count < found.len() {
+                found[count] = feature;
+            }
+            count += 1;
+        }
+    }
+    finish_contact(
+        part, approach, s_of, lat_of, s0, lat0, hw, best, &found, count,
+    )
 }
 
 #[inline(always)]

@@ -10,12 +10,20 @@
 pub mod closure;
 pub mod contact;
 pub mod explain;
+pub mod index;
 pub mod part;
 pub mod push;
 
 use crate::candidates::CandidateSet;
-use closure::{ClosureFailure, ClosureScratch, EdgeFrame, close_jaw_two, closure_verdict};
-use contact::{Approach, ContactFailure, first_contact, first_contact_ordered};
+use closure::{
+    ClosureFailure, ClosureScratch, EdgeFrame, close_jaw_two, closure_verdict,
+    closure_verdict_indexed,
+};
+use contact::{
+    Approach, ContactFailure, FirstContact, first_contact, first_contact_indexed,
+    first_contact_ordered,
+};
+use index::SearchScratch;
 use part::Part;
 use push::{PushFailure, PushGeometry, PushParams, edge_angle, push_geometry, push_geometry_with};
 
@@ -179,6 +187,10 @@ pub struct Scratch {
     geometries: Vec<PushGeometry>,
     frame: Option<EdgeFrame>,
     closure: ClosureScratch,
+    /// For indexed (dense) parts: the hierarchy search's heap, and the edges
+    /// whose angle was cached for the current group.
+    search: SearchScratch,
+    touched: Vec<u32>,
 }
 
 /// Evaluates every candidate of `candidates` on `part`, writing one outcome
@@ -205,87 +217,145 @@ pub fn evaluate_shape(
         geometries,
         frame,
         closure,
+        search,
+        touched,
     } = scratch;
     pending.clear();
     geometries.clear();
     let n = part.len();
-    for group in candidates.direction_groups() {
-        let (u, l) = (group.direction, crate::geometry::perp(group.direction));
-        s.clear();
-        lat.clear();
-        for v in part.vertices() {
-            s.push(v.coords.dot(&u));
-            lat.push(v.coords.dot(&l));
-        }
-        // Consecutive groups are neighbouring angles on one edge, so the last
-        // group's order is nearly right: refresh the keys and insertion-sort.
-        // Ties may come in any order: the search only relies on the keys ascending.
-        if order.len() != n {
-            order.clear();
-            order.extend((0..n as u32).map(|i| (0.0, i)));
-        }
-        for entry in order.iter_mut() {
-            let i = entry.1 as usize;
-            let j = if i + 1 == n { 0 } else { i + 1 };
-            entry.0 = s[i].min(s[j]);
-        }
-        insertion_sort_by_key(order);
-        let s_scale = s.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    if let Some(index) = part.index() {
+        // Dense outline: no per-group projection of every vertex; each
+        // candidate searches the edge hierarchy instead.
         angles.clear();
         angles.resize(n, (f64::NAN, f64::NAN));
-        for &index in &group.members {
-            let candidate = &candidates.grasps()[index];
-            let approach = Approach {
-                origin: candidate.point,
-                direction: u,
-            };
-            let (s0, lat0) = (
-                candidate.point.coords.dot(&u),
-                candidate.point.coords.dot(&l),
-            );
-            // A crossing's travel is within a few units in the last place of
-            // its end points' travels; this allowance is far larger.
-            let margin = 1e-12 * (s_scale + s0.abs());
-            let contact = match first_contact_ordered(
-                part,
-                &approach,
-                s,
-                lat,
-                order,
-                s0,
-                lat0,
-                params.half_width,
-                params.tolerance,
-                margin,
-                seen,
-            ) {
-                Ok(c) => c,
-                Err(f) => {
-                    out[index] = Outcome::failed(f.into());
-                    continue;
+        let extent = index.extent() * (1.0 + 1e-9);
+        for group in candidates.direction_groups() {
+            let (u, l) = (group.direction, crate::geometry::perp(group.direction));
+            for &index_in_set in &group.members {
+                let candidate = &candidates.grasps()[index_in_set];
+                let approach = Approach {
+                    origin: candidate.point,
+                    direction: u,
+                };
+                let (s0, lat0) = (
+                    candidate.point.coords.dot(&u),
+                    candidate.point.coords.dot(&l),
+                );
+                // As below, with a bound of every projection's magnitude.
+                let margin = 1e-12 * (extent + s0.abs());
+                match first_contact_indexed(
+                    part,
+                    index,
+                    &approach,
+                    l,
+                    s0,
+                    lat0,
+                    params.half_width,
+                    params.tolerance,
+                    margin,
+                    seen,
+                    search,
+                ) {
+                    Ok(contact) => settle_push(
+                        part,
+                        &contact,
+                        u,
+                        params,
+                        index_in_set,
+                        |edge| {
+                            let cached = &mut angles[edge];
+                            if cached.0.is_nan() {
+                                *cached = edge_angle(part, edge, u);
+                                touched.push(edge as u32);
+                            }
+                            *cached
+                        },
+                        pending,
+                        geometries,
+                        out,
+                    ),
+                    Err(f) => out[index_in_set] = Outcome::failed(f.into()),
                 }
-            };
-            let geometry = push_geometry_with(part, &contact, u, params, |edge| {
-                let cached = &mut angles[edge];
-                if cached.0.is_nan() {
-                    *cached = edge_angle(part, edge, u);
-                }
-                *cached
-            });
-            match geometry {
-                Ok(geometry) => match geometry.check(part, &contact, params) {
-                    Ok(()) => {
-                        pending.push((geometry.edge as u32, index as u32, geometries.len() as u32));
-                        geometries.push(geometry);
-                    }
+            }
+            for &edge in touched.iter() {
+                angles[edge as usize] = (f64::NAN, f64::NAN);
+            }
+            touched.clear();
+        }
+    } else {
+        for group in candidates.direction_groups() {
+            let (u, l) = (group.direction, crate::geometry::perp(group.direction));
+            s.clear();
+            lat.clear();
+            for v in part.vertices() {
+                s.push(v.coords.dot(&u));
+                lat.push(v.coords.dot(&l));
+            }
+            // Consecutive groups are neighbouring angles on one edge, so the last
+            // group's order is nearly right: refresh the keys and insertion-sort.
+            // Ties may come in any order: the search only relies on the keys ascending.
+            if order.len() != n {
+                order.clear();
+                order.extend((0..n as u32).map(|i| (0.0, i)));
+            }
+            for entry in order.iter_mut() {
+                let i = entry.1 as usize;
+                let j = if i + 1 == n { 0 } else { i + 1 };
+                entry.0 = s[i].min(s[j]);
+            }
+            insertion_sort_by_key(order);
+            let s_scale = s.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+            angles.clear();
+            angles.resize(n, (f64::NAN, f64::NAN));
+            for &index in &group.members {
+                let candidate = &candidates.grasps()[index];
+                let approach = Approach {
+                    origin: candidate.point,
+                    direction: u,
+                };
+                let (s0, lat0) = (
+                    candidate.point.coords.dot(&u),
+                    candidate.point.coords.dot(&l),
+                );
+                // A crossing's travel is within a few units in the last place of
+                // its end points' travels; this allowance is far larger.
+                let margin = 1e-12 * (s_scale + s0.abs());
+                let contact = match first_contact_ordered(
+                    part,
+                    &approach,
+                    s,
+                    lat,
+                    order,
+                    s0,
+                    lat0,
+                    params.half_width,
+                    params.tolerance,
+                    margin,
+                    seen,
+                ) {
+                    Ok(c) => c,
                     Err(f) => {
-                        out[index] = Outcome {
-                            verdict: f.into(),
-                            aligned_edge: geometry.edge as u16,
-                        }
+                        out[index] = Outcome::failed(f.into());
+                        continue;
                     }
-                },
-                Err(f) => out[index] = Outcome::failed(f.into()),
+                };
+                settle_push(
+                    part,
+                    &contact,
+                    u,
+                    params,
+                    index,
+                    |edge| {
+                        let cached = &mut angles[edge];
+                        if cached.0.is_nan() {
+                            *cached = edge_angle(part, edge, u);
+                        }
+                        *cached
+                    },
+                    pending,
+                    geometries,
+                    out,
+                );
             }
         }
     }
@@ -293,6 +363,28 @@ pub fn evaluate_shape(
     pending.sort_unstable();
     for same_edge in pending.chunk_by(|a, b| a.0 == b.0) {
         let edge = same_edge[0].0 as usize;
+        if let Some(index) = part.index() {
+            for &(edge, candidate, slot) in same_edge {
+                let verdict = match closure_verdict_indexed(
+                    index,
+                    part,
+                    edge as usize,
+                    &geometries[slot as usize],
+                    params.friction,
+                    params.tolerance,
+                    closure,
+                    search,
+                ) {
+                    Ok(()) => Verdict::ForceClosure,
+                    Err(f) => f.into(),
+                };
+                out[candidate as usize] = Outcome {
+                    verdict,
+                    aligned_edge: edge as u16,
+                };
+            }
+            continue;
+        }
         let frame = match frame {
             Some(f) => {
                 f.rebuild(part, edge);
@@ -319,6 +411,39 @@ pub fn evaluate_shape(
                 aligned_edge: edge as u16,
             };
         }
+    }
+}
+
+/// The push for a first contact: Z1-Z5, then either a failure in `out` or a
+/// zero-slip push waiting in `pending` for jaw 2. `angle` supplies each edge's
+/// angle to the direction (exactly [`edge_angle`]).
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn settle_push(
+    part: &Part,
+    contact: &FirstContact,
+    u: crate::geometry::Vector,
+    params: &PushParams,
+    index: usize,
+    angle: impl FnMut(usize) -> (f64, f64),
+    pending: &mut Vec<(u32, u32, u32)>,
+    geometries: &mut Vec<PushGeometry>,
+    out: &mut [Outcome],
+) {
+    match push_geometry_with(part, contact, u, params, angle) {
+        Ok(geometry) => match geometry.check(part, contact, params) {
+            Ok(()) => {
+                pending.push((geometry.edge as u32, index as u32, geometries.len() as u32));
+                geometries.push(geometry);
+            }
+            Err(f) => {
+                out[index] = Outcome {
+                    verdict: f.into(),
+                    aligned_edge: geometry.edge as u16,
+                }
+            }
+        },
+        Err(f) => out[index] = Outcome::failed(f.into()),
     }
 }
 

@@ -1,7 +1,12 @@
 //! The shape being grasped in one evaluation: a nominal or perturbed outline
 //! plus its centre of mass, with per-edge data computed once.
 
+use super::index::EdgeIndex;
 use crate::geometry::{self, Point, Vector, perp};
+
+/// From this many vertices on, a part carries an [`EdgeIndex`] and the inner
+/// loop searches it instead of scanning projections of every vertex.
+pub const INDEXED_FROM_VERTICES: usize = 256;
 
 /// One edge of a [`Part`], from vertex `i` to vertex `i + 1`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -35,6 +40,7 @@ pub struct Part {
     vertices: Vec<Point>,
     edges: Vec<EdgeData>,
     center_of_mass: Point,
+    index: Option<EdgeIndex>,
 }
 
 impl Part {
@@ -43,6 +49,17 @@ impl Part {
     /// Zero-length edges get a zero tangent and normal; every condition that
     /// uses them then fails, which is the conservative outcome.
     pub fn new(vertices: Vec<Point>, center_of_mass: Point) -> Part {
+        let indexed = vertices.len() >= INDEXED_FROM_VERTICES;
+        Part::build(vertices, center_of_mass, indexed)
+    }
+
+    /// [`Part::new`] with an [`EdgeIndex`] whatever the vertex count, so that
+    /// tests can check the indexed searches on small outlines too.
+    pub fn with_index(vertices: Vec<Point>, center_of_mass: Point) -> Part {
+        Part::build(vertices, center_of_mass, true)
+    }
+
+    fn build(vertices: Vec<Point>, center_of_mass: Point, indexed: bool) -> Part {
         let n = vertices.len();
         let edges = (0..n)
             .map(|i| {
@@ -63,11 +80,19 @@ impl Part {
                 }
             })
             .collect();
+        let index = indexed.then(|| EdgeIndex::new(&vertices));
         Part {
             vertices,
             edges,
             center_of_mass,
+            index,
         }
+    }
+
+    /// The edge hierarchy, for parts of [`INDEXED_FROM_VERTICES`] vertices or
+    /// more (or built with [`Part::with_index`]).
+    pub fn index(&self) -> Option<&EdgeIndex> {
+        self.index.as_ref()
     }
 
     /// The outline's vertices.
@@ -102,7 +127,7 @@ impl Part {
 
     /// Classifies the outline as simple, self-intersecting or inverted.
     pub fn validity(&self) -> ShapeValidity {
-        if geometry::first_self_intersection(&self.vertices).is_some() {
+        if geometry::is_self_intersecting(&self.vertices) {
             ShapeValidity::SelfIntersecting
         } else if geometry::signed_area(&self.vertices) <= 0.0 {
             ShapeValidity::Inverted

@@ -264,6 +264,29 @@ impl PushGeometry {
         };
         let verts = part.vertices();
         let count = verts.len();
+        if let Some(index) = part.index() {
+            // Only edges with a point within the sector's radius of the pivot
+            // can meet it; the same first edge in index order as the scan below.
+            // The same for the sector's two half-planes, `w . g1 >= margin`
+            // and `w . g2 >= margin` in world terms (`w` from the pivot).
+            let slack = index.allowance(self.pivot);
+            let reach = sector.radius + slack;
+            let g1 = n * from.0 - t * from.1;
+            let g2 = t * to.1 - n * to.0;
+            let (p1, p2) = (self.pivot.coords.dot(&g1), self.pivot.coords.dot(&g2));
+            let least = sector.margin - slack;
+            return index.first_in_order(
+                |b| {
+                    b.distance_squared_to(self.pivot) <= reach * reach
+                        && b.max_along(g1) - p1 >= least
+                        && b.max_along(g2) - p2 >= least
+                },
+                |i| {
+                    let next = if i + 1 == count { 0 } else { i + 1 };
+                    !skip.contains(&i) && sector.meets_segment(local(verts[i]), local(verts[next]))
+                },
+            );
+        }
         let mut prev = local(verts[0]);
         for i in 0..count {
             let next = local(verts[(i + 1) % count]);
