@@ -152,6 +152,14 @@ impl From<ClosureFailure> for Verdict {
 /// No aligned edge (the push never reached alignment).
 pub const NO_EDGE: u16 = u16::MAX;
 
+/// The [`Outcome::aligned_edge`] code of edge `edge`: the edge itself, with
+/// edges from `NO_EDGE - 1` up (outlines of 65,535 vertices or more) all
+/// recorded as `NO_EDGE - 1`, so that no edge reads as "none".
+#[inline]
+pub fn edge_code(edge: usize) -> u16 {
+    edge.min(usize::from(NO_EDGE - 1)) as u16
+}
+
 /// The result of one (grasp, shape) evaluation, small enough to log for every pair.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
@@ -380,7 +388,7 @@ pub fn evaluate_shape(
                 };
                 out[candidate as usize] = Outcome {
                     verdict,
-                    aligned_edge: edge as u16,
+                    aligned_edge: edge_code(edge as usize),
                 };
             }
             continue;
@@ -408,7 +416,7 @@ pub fn evaluate_shape(
             };
             out[index as usize] = Outcome {
                 verdict,
-                aligned_edge: edge as u16,
+                aligned_edge: edge_code(edge as usize),
             };
         }
     }
@@ -439,7 +447,7 @@ fn settle_push(
             Err(f) => {
                 out[index] = Outcome {
                     verdict: f.into(),
-                    aligned_edge: geometry.edge as u16,
+                    aligned_edge: edge_code(geometry.edge),
                 }
             }
         },
@@ -494,7 +502,7 @@ pub fn evaluate_one(part: &Part, approach: &Approach, params: &PushParams) -> Ou
         Ok(g) => g,
         Err(f) => return Outcome::failed(f.into()),
     };
-    let aligned_edge = geometry.edge as u16;
+    let aligned_edge = edge_code(geometry.edge);
     if let Err(f) = geometry.check(part, &contact, params) {
         return Outcome {
             verdict: f.into(),
