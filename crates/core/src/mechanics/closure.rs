@@ -19,7 +19,7 @@
 //! [`EdgeFrame`]: the shape is transformed into the edge's frame once, and each
 //! configuration only scans its span.
 
-use super::index::{EdgeIndex, SearchScratch};
+use super::index::EdgeIndex;
 use super::part::Part;
 use super::push::PushGeometry;
 use crate::geometry::Point;
@@ -390,9 +390,9 @@ fn judge_features(
 /// [`closure_verdict`] for a part with an [`EdgeIndex`], without building an
 /// [`EdgeFrame`]: heights and positions in the frame of edge `edge` are
 /// computed for the vertices of visited edges only, with exactly the
-/// arithmetic of [`EdgeFrame::new`]. Leaves are visited by descending upper
-/// bound of their boxes' height, skipping boxes that lie wholly outside the
-/// span; a box is skipped only when its bound, beyond the index's allowance,
+/// arithmetic of [`EdgeFrame::new`]. Higher boxes are opened first
+/// (along the frame normal), and boxes that lie wholly outside the
+/// span are not opened; a box is skipped only when its bound, beyond the index's allowance,
 /// proves it holds nothing jaw 2 can touch, so the verdict is that of the full scan.
 #[allow(clippy::too_many_arguments)]
 pub fn closure_verdict_indexed(
@@ -403,7 +403,6 @@ pub fn closure_verdict_indexed(
     friction: f64,
     tolerance: f64,
     scratch: &mut ClosureScratch,
-    search: &mut SearchScratch,
 ) -> Result<(), ClosureFailure> {
     let (lo, hi) = push.jaw_span;
     let e = part.edges()[edge];
@@ -422,7 +421,6 @@ pub fn closure_verdict_indexed(
     seen.clear();
     let mut top = f64::NEG_INFINITY;
     index.ascending(
-        search,
         |b| {
             if b.max_along(tangent) - o_t < lo - slack || b.min_along(tangent) - o_t > hi + slack {
                 None

@@ -10,7 +10,7 @@
 //! vertex inside the strip or where an edge crosses one of the strip's sides
 //! (a jaw end touching an edge).
 
-use super::index::{EdgeIndex, SearchScratch};
+use super::index::EdgeIndex;
 use super::part::Part;
 use crate::geometry::{Point, Vector, perp};
 
@@ -335,7 +335,7 @@ pub fn first_contact_ordered(
 
 /// [`first_contact_ordered`] for a part with an [`EdgeIndex`]: the same
 /// search, but only over the leaves of the index whose box meets the strip,
-/// in ascending order of their boxes' lower bound along `u`, and with each
+/// nearer boxes (along `u`) first, and with each
 /// vertex projected when its edge is visited (`s = v . u`, `lat = v . l`,
 /// exactly as the group projections). A box is skipped only when its bound,
 /// less the index's allowance, proves that none of its edges can hold a
@@ -353,7 +353,6 @@ pub fn first_contact_indexed(
     tolerance: f64,
     margin: f64,
     seen: &mut Vec<(f64, Feature)>,
-    search: &mut SearchScratch,
 ) -> Result<FirstContact, ContactFailure> {
     let (u, l) = (approach.direction, lateral);
     let verts = part.vertices();
@@ -366,7 +365,6 @@ pub fn first_contact_indexed(
     seen.clear();
     let mut best = f64::INFINITY;
     index.ascending(
-        search,
         |b| {
             if b.max_along(l) < strip_lo || b.min_along(l) > strip_hi {
                 None

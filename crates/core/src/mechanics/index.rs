@@ -89,11 +89,6 @@ pub struct EdgeIndex {
     extent: f64,
 }
 
-/// Reusable state for the searches (one per thread); none is needed today,
-/// the walks keep their stacks on the call stack.
-#[derive(Debug, Default)]
-pub struct SearchScratch {}
-
 impl EdgeIndex {
     /// Builds the hierarchy of the closed outline `vertices` (edge `i` joins
     /// vertex `i` to vertex `i + 1 mod n`).
@@ -154,7 +149,6 @@ impl EdgeIndex {
     /// the leaves, only on every leaf within the final cutoff being visited.
     pub fn ascending(
         &self,
-        _scratch: &mut SearchScratch,
         bound: impl Fn(&Aabb) -> Option<f64>,
         mut visit: impl FnMut(Range<usize>) -> f64,
     ) {
@@ -276,10 +270,8 @@ mod tests {
         let v = circle(200);
         let index = EdgeIndex::new(&v);
         let u = Vector::new(1.0, 0.0);
-        let mut scratch = SearchScratch::default();
         let mut seen = Vec::new();
         index.ascending(
-            &mut scratch,
             |b| Some(b.min_along(u)),
             |edges| {
                 seen.push(edges.start);

@@ -23,7 +23,6 @@ use contact::{
     Approach, ContactFailure, FirstContact, first_contact, first_contact_indexed,
     first_contact_ordered,
 };
-use index::SearchScratch;
 use part::Part;
 use push::{PushFailure, PushGeometry, PushParams, edge_angle, push_geometry, push_geometry_with};
 
@@ -185,7 +184,9 @@ pub struct Scratch {
     /// The part's vertices projected on the group's direction `u` and lateral axis `l`.
     s: Vec<f64>,
     lat: Vec<f64>,
-    /// Edges by ascending `min(s[i], s[i + 1])`.
+    /// Edges by ascending `min(s[i], s[i + 1])`. For a part with an edge
+    /// index, which needs no order, the edges whose angle was cached for the
+    /// current group instead (so only those are reset).
     order: Vec<(f64, u32)>,
     seen: Vec<(f64, contact::Feature)>,
     /// Per edge, its angle to the group's direction and the tangent (NaN: not yet computed).
@@ -195,10 +196,6 @@ pub struct Scratch {
     geometries: Vec<PushGeometry>,
     frame: Option<EdgeFrame>,
     closure: ClosureScratch,
-    /// For indexed (dense) parts: the hierarchy search's heap, and the edges
-    /// whose angle was cached for the current group.
-    search: SearchScratch,
-    touched: Vec<u32>,
 }
 
 /// Evaluates every candidate of `candidates` on `part`, writing one outcome
@@ -225,8 +222,6 @@ pub fn evaluate_shape(
         geometries,
         frame,
         closure,
-        search,
-        touched,
     } = scratch;
     pending.clear();
     geometries.clear();
@@ -236,6 +231,8 @@ pub fn evaluate_shape(
         // candidate searches the edge hierarchy instead.
         angles.clear();
         angles.resize(n, (f64::NAN, f64::NAN));
+        let touched = order;
+        touched.clear();
         let extent = index.extent() * (1.0 + 1e-9);
         for group in candidates.direction_groups() {
             let (u, l) = (group.direction, crate::geometry::perp(group.direction));
@@ -262,7 +259,6 @@ pub fn evaluate_shape(
                     params.tolerance,
                     margin,
                     seen,
-                    search,
                 ) {
                     Ok(contact) => settle_push(
                         part,
@@ -274,7 +270,7 @@ pub fn evaluate_shape(
                             let cached = &mut angles[edge];
                             if cached.0.is_nan() {
                                 *cached = edge_angle(part, edge, u);
-                                touched.push(edge as u32);
+                                touched.push((f64::NAN, edge as u32));
                             }
                             *cached
                         },
@@ -285,7 +281,7 @@ pub fn evaluate_shape(
                     Err(f) => out[index_in_set] = Outcome::failed(f.into()),
                 }
             }
-            for &edge in touched.iter() {
+            for &(_, edge) in touched.iter() {
                 angles[edge as usize] = (f64::NAN, f64::NAN);
             }
             touched.clear();
@@ -381,7 +377,6 @@ pub fn evaluate_shape(
                     params.friction,
                     params.tolerance,
                     closure,
-                    search,
                 ) {
                     Ok(()) => Verdict::ForceClosure,
                     Err(f) => f.into(),
