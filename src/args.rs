@@ -88,19 +88,14 @@ impl ShapeArgs {
         if let Some(path) = &self.image {
             let outline = self.vision.contour(path, self.com)?;
             let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or("image");
-            let file = outline.shape_file(stem);
             let bytes =
                 std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-            return Ok(LoadedShape {
-                vertices: outline.nominal.vertices().to_vec(),
-                center_of_mass: Some(outline.center_of_mass),
-                file,
-                // The contour stage traces the photo itself; the outline above is
-                // for checking the input up front and for the report.
-                image: Some(self.vision.request(bytes)),
-                user_center_of_mass: self.com,
-                units_per_pixel: Some(outline.units_per_pixel),
-            });
+            return Ok(LoadedShape::from_photo(
+                outline,
+                stem,
+                self.vision.request(bytes),
+                self.com,
+            ));
         }
         let file = match (&self.shape, &self.polygon, &self.outline) {
             (_, _, Some(path)) => load_outline(path, self.outline_id.as_deref())?,
@@ -117,22 +112,46 @@ impl ShapeArgs {
                 })?
             }
         };
+        Ok(LoadedShape::from_file(file, self.com))
+    }
+}
+
+impl LoadedShape {
+    /// A part from a shape file; `com` overrides the file's centre of mass.
+    pub fn from_file(file: ShapeFile, com: Option<Point>) -> LoadedShape {
         let vertices = file
             .vertices
             .iter()
             .map(|&[x, y]| Point::new(x, y))
             .collect();
-        let center_of_mass = self
-            .com
-            .or(file.center_of_mass.map(|[x, y]| Point::new(x, y)));
-        Ok(LoadedShape {
+        let center_of_mass = com.or(file.center_of_mass.map(|[x, y]| Point::new(x, y)));
+        LoadedShape {
             file,
             vertices,
             center_of_mass,
             image: None,
             user_center_of_mass: None,
             units_per_pixel: None,
-        })
+        }
+    }
+
+    /// A part from a contoured photo: `image` is what the contour stage traces itself
+    /// (`outline` is for checking the input up front and for the report); `com` is the
+    /// centre of mass the user gave, if any.
+    pub fn from_photo(
+        outline: pushgrasp_vision::PartOutline,
+        name: &str,
+        image: pushgrasp_events::ImageInput,
+        com: Option<Point>,
+    ) -> LoadedShape {
+        LoadedShape {
+            vertices: outline.nominal.vertices().to_vec(),
+            center_of_mass: Some(outline.center_of_mass),
+            file: outline.shape_file(name),
+            image: Some(image),
+            user_center_of_mass: com,
+            units_per_pixel: Some(outline.units_per_pixel),
+        }
     }
 }
 
@@ -400,13 +419,18 @@ impl LoadedShape {
 
 /// Builds the object model, turning every validation failure into an input error.
 pub fn build_model(shape: &LoadedShape, params: PlanParams) -> Result<ObjectModel> {
-    let model = ObjectModel::build(&shape.vertices, shape.center_of_mass, params)
-        .map_err(|e| InputError(e.to_string()))
-        .with_context(|| format!("preparing shape `{}`", shape.file.name))?;
+    let model = build_model_quietly(shape, params)?;
     for warning in model_warnings(&model) {
         eprintln!("warning: {warning}");
     }
     Ok(model)
+}
+
+/// [`build_model`] without printing the warnings (the station reports them in its answer).
+pub fn build_model_quietly(shape: &LoadedShape, params: PlanParams) -> Result<ObjectModel> {
+    ObjectModel::build(&shape.vertices, shape.center_of_mass, params)
+        .map_err(|e| InputError(e.to_string()))
+        .with_context(|| format!("preparing shape `{}`", shape.file.name))
 }
 
 /// What is accepted but almost certainly not meant.

@@ -71,6 +71,13 @@ impl VisionArgs {
         }
     }
 
+    /// Contours an image file's bytes (a photo sent to the station), as [`VisionArgs::contour`].
+    pub fn contour_bytes(&self, bytes: &[u8], com: Option<Point>) -> Result<PartOutline> {
+        pushgrasp_vision::contour_bytes(bytes, &self.options(com))
+            .map_err(|e| InputError(e.to_string()))
+            .context("contouring the request's image")
+    }
+
     /// Contours the image at `path`.
     pub fn contour(&self, path: &Path, com: Option<Point>) -> Result<PartOutline> {
         pushgrasp_vision::contour_file(path, &self.options(com))

@@ -68,6 +68,11 @@ enum Command {
     /// Contour a photo of a part into its outline (shape file).
     #[command(allow_negative_numbers = true)]
     Contour(image::ContourArgs),
+    /// A long-running grasp station: serves plan requests over iceoryx2 and HTTP.
+    Station(commands::station::StationArgs),
+    /// Ask a running station for a plan (same flags and output as `plan`).
+    #[command(allow_negative_numbers = true)]
+    Request(commands::request::RequestArgs),
     /// Run one pipeline stage as its own process (started by `plan`).
     #[command(hide = true)]
     Stage(commands::stage::StageArgs),
@@ -76,7 +81,8 @@ enum Command {
 /// Restores the default SIGPIPE action, so that output into a closed pipe
 /// (`pushgrasp log cat ... | head`) ends the process quietly, as Unix tools
 /// do. Not for `plan`, which writes to its stage processes' pipes and must see
-/// a closed pipe as an error rather than die.
+/// a closed pipe as an error rather than die, nor for the station, which must outlive a closed
+/// stderr pipe.
 #[allow(unsafe_code)]
 fn quiet_broken_pipes() {
     use nix::sys::signal::{SigHandler, Signal, signal};
@@ -106,7 +112,10 @@ fn main() {
         }
     };
     quiet_ipc_config_lookup();
-    if !matches!(cli.command, Command::Plan(_) | Command::Stage(_)) {
+    if !matches!(
+        cli.command,
+        Command::Plan(_) | Command::Stage(_) | Command::Station(_)
+    ) {
         quiet_broken_pipes();
     }
     let result = match &cli.command {
@@ -121,6 +130,8 @@ fn main() {
         Command::Resume(a) => commands::resume::run(a),
         Command::Log(a) => commands::log::run(a),
         Command::Contour(a) => image::run_contour(a),
+        Command::Station(a) => commands::station::run(a),
+        Command::Request(a) => commands::request::run(a),
         Command::Stage(a) => commands::stage::run(a),
     };
     match result {

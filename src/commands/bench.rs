@@ -58,6 +58,21 @@ pub struct BenchArgs {
     #[arg(help_heading = "Bench", long)]
     pub processes: bool,
 
+    /// Measure the station: latency p50/p99 of one-shot `plan` and of a station request
+    /// over iceoryx2 and over HTTP, with 1, 4 and 16 clients, and requests per second
+    /// (l_bracket from a polygon file; `--station-requests` per measurement).
+    #[arg(help_heading = "Bench", long, conflicts_with_all = ["pipeline", "processes", "command"])]
+    pub station: bool,
+
+    /// With `--station`: requests per measurement.
+    #[arg(help_heading = "Bench", long, default_value_t = 200, value_name = "N")]
+    pub station_requests: usize,
+
+    /// With `--station`: then N sequential requests, reporting failures and the station's
+    /// resident memory after 500 and at the end.
+    #[arg(help_heading = "Bench", long, default_value_t = 0, value_name = "N")]
+    pub soak: usize,
+
     /// Another pushgrasp executable (for example a build of an older commit)
     /// to measure alongside, interleaved, for the ratios.
     #[arg(long, value_name = "EXE")]
@@ -111,6 +126,15 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     }
     if args.command.is_some() {
         return run_command(args);
+    }
+    if args.station {
+        let workers = args.threads.first().copied().unwrap_or(1);
+        return crate::commands::station_bench::run(
+            args.station_requests.max(1),
+            args.soak,
+            workers,
+            args.json,
+        );
     }
     let names: Vec<String> = if args.shapes.is_empty() {
         pushgrasp_shapes::builtin_names()

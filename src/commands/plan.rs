@@ -159,27 +159,46 @@ pub fn run(args: &PlanArgs) -> Result<()> {
         );
     }
     let elapsed = start.elapsed().as_secs_f64();
-    let report = finished.result.report;
+    let report = &finished.result.report;
     let workers = workers as usize;
-    let mut document = PlanDocument::new(&shape, &model, &report, elapsed, workers);
-    document.run_id = Some(run_id);
-    document.run_dir = finished.run_dir.clone();
-    document.warnings = crate::args::model_warnings(&model);
-    if let Some(warning) = crate::report::redraw_warning(&model, &report) {
+    let (document, redraw) =
+        plan_document(&shape, &model, report, elapsed, workers, run_id, &finished);
+    if let Some(warning) = redraw {
         eprintln!("warning: {warning}");
-        document.warnings.push(warning);
     }
     args.pictures
-        .write_plan(&model, &report, &shape.file.name, &shape.file.units)?;
+        .write_plan(&model, report, &shape.file.name, &shape.file.units)?;
     if args.json {
         println!("{}", serde_json::to_string(&document)?);
     } else {
-        print!("{}", document.render_text(&report, args.top));
+        print!("{}", document.render_text(report, args.top));
         if let Some(dir) = &finished.run_dir {
             println!("recorded to {}", dir.display());
         }
     }
     Ok(())
+}
+
+/// The `plan --json` document of a finished run (the station answers with the same), and
+/// the redraw warning (already in its `warnings`) for stderr.
+pub fn plan_document(
+    shape: &crate::args::LoadedShape,
+    model: &pushgrasp_core::ObjectModel,
+    report: &pushgrasp_core::PlanReport,
+    elapsed: f64,
+    workers: usize,
+    run_id: String,
+    finished: &pushgrasp_run::Finished,
+) -> (PlanDocument, Option<String>) {
+    let mut document = PlanDocument::new(shape, model, report, elapsed, workers);
+    document.run_id = Some(run_id);
+    document.run_dir = finished.run_dir.clone();
+    document.warnings = crate::args::model_warnings(model);
+    let redraw = crate::report::redraw_warning(model, report);
+    if let Some(warning) = &redraw {
+        document.warnings.push(warning.clone());
+    }
+    (document, redraw)
 }
 
 /// A run stopped by SIGINT or SIGTERM: the best result so far, marked as
