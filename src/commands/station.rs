@@ -12,8 +12,8 @@ use clap::{Args, Parser, Subcommand};
 use pushgrasp_events::Progress;
 use pushgrasp_run::{Run, RunFailure};
 use pushgrasp_station::{
-    ErrorKind, Failure, Job, PlanCall, Planned, Planner, Station, StationConfig, StationRequest,
-    StationResponse, event,
+    BackendError, ErrorKind, Failure, Job, PlanCall, Planned, Planner, Station, StationConfig,
+    StationRequest, StationResponse, event,
 };
 
 use crate::args::{LoadedShape, PlannerArgs, build_model_quietly, input_error};
@@ -311,7 +311,7 @@ impl Planner for StationPlanner {
         let params = flags.planner.params_for(&shape);
         let model = build_model_quietly(&shape, params.clone()).map_err(invalid)?;
         let mode = job.backend.mode();
-        let mut info = run_info(&job.run_id, &params, mode.name(), job.workers);
+        let mut info = run_info(&job.run_id, &params, job.backend.mode_name(), job.workers);
         info.lease_timeout_ms = self.lease_timeout_ms;
         let mut run = Run::new(info, shape.request(params), job.workers, mode);
         run.cancel = job.cancel.clone();
@@ -344,10 +344,12 @@ impl Planner for StationPlanner {
         });
         let finished = match outcome {
             Ok(finished) => finished,
-            Err(RunFailure::Cancelled) if deadline_hit.load(Ordering::Relaxed) => {
+            Err(BackendError::Run(RunFailure::Cancelled))
+                if deadline_hit.load(Ordering::Relaxed) =>
+            {
                 return Ok(deadline_answer(latest.borrow().as_ref(), call, job));
             }
-            Err(RunFailure::Cancelled) => {
+            Err(BackendError::Run(RunFailure::Cancelled)) => {
                 return Err(Failure {
                     kind: ErrorKind::Cancelled,
                     message: "the request was cancelled while it ran; any recording was \

@@ -351,6 +351,12 @@ impl Station {
             cache_hits: s.cache_hits.load(Ordering::Relaxed),
             cache_entries: state.cache.entries.len(),
             restarts: s.backend.restarts(),
+            processes: s
+                .backend
+                .processes()
+                .into_iter()
+                .map(|(name, pid)| crate::wire::StageProcess { name, pid })
+                .collect(),
             http: s.http.lock().ok().and_then(|h| h.clone()),
         }
     }
@@ -591,7 +597,18 @@ impl Shared {
             workers: self.config.workers,
             backend: self.backend.as_ref(),
         };
+        let restarts_before = self.backend.restarts();
         let outcome = self.planner.plan(&queued.call, &job);
+        let restarts = self.backend.restarts();
+        if restarts > restarts_before {
+            event(
+                "restart",
+                serde_json::json!({
+                    "request_id": queued.call.request_id, "run_id": run_id,
+                    "restarted": restarts - restarts_before, "restarts": restarts,
+                }),
+            );
+        }
         if self.config.record_dir.is_some() {
             let dir = match &outcome {
                 Ok(p) => p.run_dir.clone(),

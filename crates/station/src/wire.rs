@@ -260,8 +260,18 @@ pub struct StationStatus {
     pub cache_hits: u64,
     pub cache_entries: usize,
     pub restarts: u64,
+    /// The backend's stage processes: label (`contour`, `worker-1`, ...) and pid.
+    #[serde(default)]
+    pub processes: Vec<StageProcess>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub http: Option<String>,
+}
+
+/// One stage process of the station.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct StageProcess {
+    pub name: String,
+    pub pid: u32,
 }
 
 /// Why bytes are not a document of the station's schema.
