@@ -45,7 +45,10 @@ struct StationProcess {
 impl StationProcess {
     fn start(test: &str, extra: &[&str]) -> StationProcess {
         let name = station_name(test);
-        let mut args = vec!["station", "--name", &name, "--workers", "1"];
+        let mut args = vec!["station", "--name", &name];
+        if !extra.contains(&"--workers") {
+            args.extend_from_slice(&["--workers", "1"]);
+        }
         args.extend_from_slice(extra);
         let mut child = Command::new(EXE)
             .args(&args)

@@ -346,6 +346,9 @@ impl StationClient {
             .send()
             .map_err(|e| iox("send request")(&e))?;
         let start = Instant::now();
+        // Poll often at first (most answers take a few milliseconds), then less: many
+        // waiting clients must not take the cores the station plans on.
+        let mut pause = Duration::from_micros(100);
         loop {
             if let Some(response) = pending.receive().map_err(|e| iox("receive")(&e))? {
                 return Ok(response.payload().to_vec());
@@ -359,7 +362,8 @@ impl StationClient {
             if start.elapsed() > timeout {
                 return Err(StationIpcError::Timeout(timeout));
             }
-            std::thread::sleep(Duration::from_micros(200));
+            std::thread::sleep(pause);
+            pause = (pause * 3 / 2).min(Duration::from_millis(2));
         }
     }
 }
