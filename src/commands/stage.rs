@@ -32,6 +32,11 @@ pub struct StageArgs {
     /// Record this stage to DIR/<run-id>/<stage>[-<instance>].mcap.
     #[arg(long, value_name = "DIR")]
     pub record: Option<PathBuf>,
+
+    /// Stay up and serve one run after another, as the warm pipeline's
+    /// commands on standard input say.
+    #[arg(long)]
+    pub warm: bool,
 }
 
 pub fn run(args: &StageArgs) -> Result<()> {
@@ -51,6 +56,7 @@ pub fn run(args: &StageArgs) -> Result<()> {
     let options = StageOptions {
         ipc,
         record_dir: args.record.clone(),
+        warm: args.warm,
     };
     run_stage(kind, &options).with_context(|| format!("the {} stage failed", kind.label()))
 }

@@ -366,6 +366,8 @@ pub enum StopReason {
     RuleFired,
     /// An operator or the plan process cancelled the run.
     Cancelled,
+    /// The run's deadline passed: the result is what was folded by then.
+    Deadline,
 }
 
 /// Stop sampling: no perturbation at or after `perturbations` is needed.
@@ -410,6 +412,15 @@ pub struct LeaseRequeued {
     pub k_start: u64,
     pub k_end: u64,
     pub reason: RequeueReason,
+}
+
+/// The run's deadline passed (sent by the plan process, which owns the
+/// clock): the aggregator ends the run with what it has folded so far.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Deadline {
+    /// Milliseconds from the start of the run to the deadline (a measurement: not replayed).
+    pub after_ms: u64,
 }
 
 /// The process wrapper saw a worker disappear (its node died or its client closed).
@@ -477,6 +488,7 @@ events!(
     Tick => "pushgrasp.Tick",
     LeaseRequeued => "pushgrasp.LeaseRequeued",
     WorkerLost => "pushgrasp.WorkerLost",
+    Deadline => "pushgrasp.Deadline",
 );
 
 /// The message layout, for schema generation.

@@ -316,4 +316,5 @@ embedded!(
     "pushgrasp.Tick",
     "pushgrasp.LeaseRequeued",
     "pushgrasp.WorkerLost",
+    "pushgrasp.Deadline",
 );

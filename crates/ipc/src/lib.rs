@@ -145,6 +145,7 @@ mod config;
 mod error;
 mod event;
 mod guard;
+mod input;
 mod node;
 mod pubsub;
 mod waitloop;
@@ -155,6 +156,7 @@ pub use config::{IpcConfig, Limits, MAX_PREFIX_ID_LEN, Prefix, default_root, env
 pub use error::{Iox2Error, IpcError, Result};
 pub use event::{Drained, Wakeup};
 pub use guard::{RunLock, global_segments, guard_global_segment, restrict_global_segment};
+pub use input::InputFd;
 pub use node::{
     CleanupStats, IpcNode, Liveness, MAX_ROLE_LEN, Peer, PeerChange, PeerState, PeerWatch, Role,
     list_peers, termination_requested,

@@ -49,6 +49,7 @@ pub struct WaitLoop {
 pub struct Attached<'a, K> {
     ws: &'a WaitSet<ipc::Service>,
     sources: Vec<(K, &'a Wakeup, WaitSetGuard<'a, 'a, ipc::Service>)>,
+    input: Option<(K, WaitSetGuard<'a, 'a, ipc::Service>)>,
     tick: Option<WaitSetGuard<'a, 'static, ipc::Service>>,
 }
 
@@ -139,6 +140,29 @@ impl WaitLoop {
         sources: &[(K, &'a Wakeup)],
         tick: Option<Duration>,
     ) -> Result<Attached<'a, K>> {
+        self.attach_with_input(sources, None, tick)
+    }
+
+    /// Like [`WaitLoop::attach`], and also wakes (reporting `input`'s key) while `input`
+    /// is readable: data, or its end (the caller reads it; until then it fires again).
+    ///
+    /// # Errors
+    /// [`IpcError::Iceoryx`] if an attachment fails.
+    pub fn attach_with_input<'a, K: Copy>(
+        &'a self,
+        sources: &[(K, &'a Wakeup)],
+        input: Option<(K, &'a crate::InputFd)>,
+        tick: Option<Duration>,
+    ) -> Result<Attached<'a, K>> {
+        let input = match input {
+            Some((k, fd)) => Some((
+                k,
+                self.ws
+                    .attach_notification(fd)
+                    .map_err(|e| IpcError::iox("attach input to waitset", "input", e))?,
+            )),
+            None => None,
+        };
         let mut attached = Vec::with_capacity(sources.len());
         for &(k, w) in sources {
             let guard = self
@@ -158,6 +182,7 @@ impl WaitLoop {
         Ok(Attached {
             ws: &self.ws,
             sources: attached,
+            input,
             tick,
         })
     }
@@ -175,6 +200,7 @@ impl<K: Copy> Attached<'_, K> {
         }
         let mut fired = Vec::new();
         let mut tick = false;
+        let mut input_ready = false;
         let result = self
             .ws
             .wait_and_process_once_with_timeout(
@@ -188,6 +214,11 @@ impl<K: Copy> Attached<'_, K> {
                         && id.has_event_from(t)
                     {
                         tick = true;
+                    }
+                    if let Some((_, g)) = &self.input
+                        && id.has_event_from(g)
+                    {
+                        input_ready = true;
                     }
                     CallbackProgression::Continue
                 },
@@ -214,6 +245,11 @@ impl<K: Copy> Attached<'_, K> {
             if d.peer_gone {
                 peer_gone.push(*k);
             }
+        }
+        if let Some((k, _)) = &self.input
+            && input_ready
+        {
+            sources.push(*k);
         }
         if sources.is_empty() && !tick {
             return Ok(Wake::Timeout);

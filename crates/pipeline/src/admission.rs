@@ -8,7 +8,8 @@ use pushgrasp_events::{Event, Header, Stage};
 /// The stages that may produce `event`.
 pub fn senders_of(event: &Event) -> &'static [Stage] {
     match event {
-        Event::RunInfo(_) | Event::PlanRequest(_) => &[Stage::Plan],
+        // The plan process owns the run's identity, request and clock (its deadline).
+        Event::RunInfo(_) | Event::PlanRequest(_) | Event::Deadline(_) => &[Stage::Plan],
         Event::ObjectModel(_) => &[Stage::Contour],
         Event::WorkRequest(_) | Event::EvalResult(_) => &[Stage::Worker],
         // Tick and WorkerLost are the perturb process's own inputs (its wrapper stamps them).

@@ -18,6 +18,8 @@ pub struct AggregateStage {
     /// Emit a progress event every this many folded perturbations.
     progress_every: u64,
     finished: bool,
+    /// The plan's deadline passed (possibly before the model came).
+    deadline_passed: bool,
 }
 
 #[derive(Debug)]
@@ -39,6 +41,7 @@ impl AggregateStage {
             state: None,
             progress_every,
             finished: false,
+            deadline_passed: false,
         }
     }
 
@@ -130,6 +133,33 @@ impl AggregateStage {
     }
 }
 
+impl AggregateStage {
+    /// The deadline passed: the run ends with what is folded (nothing, when the
+    /// model has not come yet: then it ends as soon as the model comes).
+    fn conclude_at_deadline(&mut self) -> Vec<Event> {
+        self.deadline_passed = true;
+        let Some(state) = self.state.as_mut() else {
+            return Vec::new();
+        };
+        if self.finished {
+            return Vec::new();
+        }
+        self.finished = true;
+        state.pending.clear();
+        let done = state.fold.next_k();
+        vec![
+            Event::Stop(Stop {
+                reason: StopReason::Deadline,
+                perturbations: done,
+            }),
+            Event::PlanResult(PlanResult {
+                model_id: state.model_id.clone(),
+                report: state.fold.clone().finish(&state.nominal),
+            }),
+        ]
+    }
+}
+
 impl StageMachine for AggregateStage {
     fn stage(&self) -> Stage {
         Stage::Aggregate
@@ -161,8 +191,12 @@ impl StageMachine for AggregateStage {
                     last_progress: 0,
                 });
                 self.finished = false;
+                if self.deadline_passed {
+                    return Ok(self.conclude_at_deadline());
+                }
                 Ok(Vec::new())
             }
+            Event::Deadline(_) => Ok(self.conclude_at_deadline()),
             Event::EvalResult(result) => self.fold(result),
             _ => Ok(Vec::new()),
         }

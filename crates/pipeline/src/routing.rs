@@ -111,6 +111,11 @@ pub const TABLE: &[(&str, Route)] = &[
         "pushgrasp.WorkerLost",
         Route::new(Channel::Local, &[Stage::Perturb]),
     ),
+    // The plan's deadline ends the fold where it is.
+    (
+        "pushgrasp.Deadline",
+        Route::new(Channel::Control, &[Stage::Aggregate]),
+    ),
 ];
 
 impl Route {

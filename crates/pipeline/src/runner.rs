@@ -17,7 +17,7 @@ use std::thread;
 use std::time::{Duration, Instant};
 
 use pushgrasp_events::{
-    Event, Message, ObjectModel, PlanRequest, PlanResult, Progress, RunInfo, Stage,
+    Event, Message, ObjectModel, PlanRequest, PlanResult, Progress, RunInfo, Stage, StopReason,
 };
 
 use crate::host::{HostError, Outgoing, StageHost};
@@ -37,6 +37,9 @@ pub struct RunConfig {
     pub record_dir: Option<PathBuf>,
     /// Set to cancel the run; every stage then finishes its log and stops.
     pub cancel: Arc<AtomicBool>,
+    /// When it passes, the plan loop sends a logged `Deadline` and the
+    /// aggregator ends the run with what it has folded.
+    pub deadline: Option<Instant>,
 }
 
 /// What a run produced.
@@ -46,6 +49,8 @@ pub struct RunOutput {
     pub result: PlanResult,
     /// The run directory, when recording.
     pub run_dir: Option<PathBuf>,
+    /// Why the aggregator stopped sampling (its `Stop`), as the plan saw it.
+    pub stop: Option<pushgrasp_events::StopReason>,
 }
 
 /// Why a run failed.
@@ -355,83 +360,116 @@ pub fn run_in_process(
     // errors ended the plan loop, hung.
     routes.route(model_out);
 
-    let result = thread::scope(|scope| -> Result<PlanResult, RunError> {
-        let mut handles = Vec::new();
-        {
-            let (r, s) = (routes.clone(), config.cancel.clone());
-            let clock = DriverInputs::new(&run_id, Stage::Perturb);
-            handles.push(scope.spawn(move || stage_loop(perturb, perturb_rx, r, s, Some(clock))));
-        }
-        {
-            let (r, s) = (routes.clone(), config.cancel.clone());
-            handles.push(scope.spawn(move || stage_loop(aggregate, aggregate_rx, r, s, None)));
-        }
-        for (host, rx) in worker_hosts.into_iter().zip(worker_rx) {
-            let (r, s) = (routes.clone(), config.cancel.clone());
-            handles.push(scope.spawn(move || stage_loop(host, rx, r, s, None)));
-        }
+    let result = thread::scope(
+        |scope| -> Result<(PlanResult, Option<StopReason>), RunError> {
+            let mut handles = Vec::new();
+            {
+                let (r, s) = (routes.clone(), config.cancel.clone());
+                let clock = DriverInputs::new(&run_id, Stage::Perturb);
+                handles
+                    .push(scope.spawn(move || stage_loop(perturb, perturb_rx, r, s, Some(clock))));
+            }
+            {
+                let (r, s) = (routes.clone(), config.cancel.clone());
+                handles.push(scope.spawn(move || stage_loop(aggregate, aggregate_rx, r, s, None)));
+            }
+            for (host, rx) in worker_hosts.into_iter().zip(worker_rx) {
+                let (r, s) = (routes.clone(), config.cancel.clone());
+                handles.push(scope.spawn(move || stage_loop(host, rx, r, s, None)));
+            }
 
-        // The plan process's own loop: progress and the result.
-        let mut outcome = Err(RunError::Lost("aggregate"));
-        loop {
-            match plan_rx.recv_timeout(Duration::from_millis(100)) {
-                Ok(Mail::Shutdown) => break,
-                Ok(Mail::Message(shared)) => {
-                    let (message, bytes) = &*shared;
-                    if let Event::Progress(p) = &message.event {
-                        on_progress(p);
+            // The plan process's own loop: progress and the result.
+            let mut outcome = Err(RunError::Lost("aggregate"));
+            let mut stop = None;
+            let started = Instant::now();
+            let mut deadline = config.deadline;
+            loop {
+                let wait = match deadline {
+                    Some(d) => d
+                        .saturating_duration_since(Instant::now())
+                        .min(Duration::from_millis(100)),
+                    None => Duration::from_millis(100),
+                };
+                match plan_rx.recv_timeout(wait) {
+                    Ok(Mail::Shutdown) => break,
+                    Ok(Mail::Message(shared)) => {
+                        let (message, bytes) = &*shared;
+                        if let Event::Progress(p) = &message.event {
+                            on_progress(p);
+                        }
+                        if let Event::Stop(s) = &message.event
+                            && message.header.stage == Stage::Aggregate
+                        {
+                            stop = Some(s.reason);
+                        }
+                        // A plan-stage error must still shut the stages down below:
+                        // the scope waits for every thread.
+                        if let Err(e) = plan.deliver_message(message, bytes) {
+                            outcome = Err(plan_fail(e));
+                            break;
+                        }
+                        if let Some(r) = plan.machine().plan_result() {
+                            outcome = Ok(r.clone());
+                            break;
+                        }
                     }
-                    // A plan-stage error must still shut the stages down below:
-                    // the scope waits for every thread.
-                    if let Err(e) = plan.deliver_message(message, bytes) {
-                        outcome = Err(plan_fail(e));
-                        break;
+                    Err(RecvTimeoutError::Timeout) => {
+                        if handles.iter().all(|h| h.is_finished()) {
+                            break;
+                        }
                     }
-                    if let Some(r) = plan.machine().plan_result() {
-                        outcome = Ok(r.clone());
-                        break;
+                    Err(RecvTimeoutError::Disconnected) => break,
+                }
+                if config.cancel.load(Ordering::Relaxed) {
+                    outcome = Err(RunError::Cancelled);
+                    break;
+                }
+                // The clock is read here, by the driver; the stages see a logged event.
+                if deadline.is_some_and(|d| Instant::now() >= d) {
+                    deadline = None;
+                    let event = Event::Deadline(pushgrasp_events::Deadline {
+                        after_ms: started.elapsed().as_millis() as u64,
+                    });
+                    match plan.send(vec![event]) {
+                        Ok(out) => routes.route(out),
+                        Err(e) => {
+                            outcome = Err(plan_fail(e));
+                            break;
+                        }
                     }
                 }
-                Err(RecvTimeoutError::Timeout) => {
-                    if handles.iter().all(|h| h.is_finished()) {
-                        break;
-                    }
-                }
-                Err(RecvTimeoutError::Disconnected) => break,
             }
-            if config.cancel.load(Ordering::Relaxed) {
-                outcome = Err(RunError::Cancelled);
-                break;
-            }
-        }
-        // The result is in (or the run failed): the perturb stage and any worker
-        // still busy with a lease past the stop point finish their logs and exit.
-        routes.shutdown();
-        // The first stage error wins.
-        let mut first_error = None;
-        for h in handles {
-            match h.join() {
-                Ok(Ok(())) => {}
-                Ok(Err(e)) => {
-                    first_error.get_or_insert(e);
-                }
-                Err(_) => {
-                    first_error.get_or_insert(RunError::Lost("a stage thread panicked"));
+            // The result is in (or the run failed): the perturb stage and any worker
+            // still busy with a lease past the stop point finish their logs and exit.
+            routes.shutdown();
+            // The first stage error wins.
+            let mut first_error = None;
+            for h in handles {
+                match h.join() {
+                    Ok(Ok(())) => {}
+                    Ok(Err(e)) => {
+                        first_error.get_or_insert(e);
+                    }
+                    Err(_) => {
+                        first_error.get_or_insert(RunError::Lost("a stage thread panicked"));
+                    }
                 }
             }
-        }
-        if let Ok(r) = &outcome {
-            log_scene(&mut plan, core_model.as_ref(), Some(&r.report)).map_err(plan_fail)?;
-        }
-        plan.finish().map_err(plan_fail)?;
-        match first_error {
-            Some(e) => Err(e),
-            None => outcome,
-        }
-    })?;
+            if let Ok(r) = &outcome {
+                log_scene(&mut plan, core_model.as_ref(), Some(&r.report)).map_err(plan_fail)?;
+            }
+            plan.finish().map_err(plan_fail)?;
+            match first_error {
+                Some(e) => Err(e),
+                None => outcome.map(|r| (r, stop)),
+            }
+        },
+    )?;
+    let (result, stop) = result;
     Ok(RunOutput {
         model,
         result,
         run_dir,
+        stop,
     })
 }

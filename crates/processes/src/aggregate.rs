@@ -1,11 +1,12 @@
 //! The aggregate process: folds the results the workers publish and
 //! publishes progress, the stop decision and the plan result on `control`.
 
-use pushgrasp_events::Stage;
+use pushgrasp_events::{Stage, decode};
 use pushgrasp_ipc::{IpcError, IpcNode, Role, WaitLoop, Wake};
 use pushgrasp_pipeline::routing::{self, Channel};
 use pushgrasp_pipeline::{StageHost, StageMachine};
 
+use crate::commands::{RunEnd, check_during_run};
 use crate::common::{
     Dependencies, MAX_SLEEP, ProcessError, RETRY_SLEEP, StageOptions, TICK, accept, deliver,
     recorder,
@@ -15,15 +16,68 @@ use crate::common::{
 enum Source {
     Model,
     Results,
+    Control,
+    Commands,
+}
+
+/// The process's node and ports, open for as long as it lives.
+struct Ports {
+    node: IpcNode,
+    model_sub: pushgrasp_ipc::Subscriber,
+    results: pushgrasp_ipc::Subscriber,
+    control_in: pushgrasp_ipc::Subscriber,
+    control: pushgrasp_ipc::Publisher,
+}
+
+impl Ports {
+    fn open(options: &StageOptions) -> Result<Ports, ProcessError> {
+        let node = IpcNode::new(&options.ipc, Role::Aggregate)?;
+        Ok(Ports {
+            model_sub: node.model_subscriber()?,
+            results: node.results_subscriber()?,
+            control_in: node.control_subscriber()?,
+            control: node.control_publisher()?,
+            node,
+        })
+    }
 }
 
 pub fn run(options: &StageOptions) -> Result<(), ProcessError> {
+    if options.warm {
+        let ports = Ports::open(options)?;
+        let mut deps = Dependencies::new([Role::Plan, Role::Perturb]);
+        return crate::commands::serve(
+            options,
+            || {
+                ports.control.refresh()?;
+                deps.check(&ports.node)
+            },
+            |options, start, info, commands| one_run(&ports, options, start, info, Some(commands)),
+        );
+    }
     let (start, info) = crate::bootstrap::start()?;
-    let info = &info;
-    let node = IpcNode::new(&options.ipc, Role::Aggregate)?;
-    let model_sub = node.model_subscriber()?;
-    let results = node.results_subscriber()?;
-    let control = node.control_publisher()?;
+    let ports = Ports::open(options)?;
+    one_run(&ports, options, start, &info, None).map(drop)
+}
+
+fn one_run(
+    ports: &Ports,
+    options: &StageOptions,
+    start: Vec<crate::bootstrap::Received>,
+    info: &pushgrasp_events::RunInfo,
+    mut commands: Option<&mut crate::commands::Commands>,
+) -> Result<RunEnd, ProcessError> {
+    let Ports {
+        node,
+        model_sub,
+        results,
+        control_in,
+        control,
+    } = ports;
+    let input = match commands {
+        Some(_) => pushgrasp_ipc::InputFd::stdin(),
+        None => None,
+    };
     let mut host = StageHost::for_run(
         info,
         Stage::Aggregate,
@@ -34,11 +88,13 @@ pub fn run(options: &StageOptions) -> Result<(), ProcessError> {
     host.deliver_message(message, bytes)?;
     let mut deps = Dependencies::new([Role::Plan, Role::Perturb]);
     let wait = WaitLoop::new()?;
-    let attached = wait.attach(
+    let attached = wait.attach_with_input(
         &[
             (Source::Model, model_sub.wakeup()),
             (Source::Results, results.wakeup()),
+            (Source::Control, control_in.wakeup()),
         ],
+        input.as_ref().map(|fd| (Source::Commands, fd)),
         Some(TICK),
     )?;
     let mut has_model = false;
@@ -46,10 +102,15 @@ pub fn run(options: &StageOptions) -> Result<(), ProcessError> {
         // The model's history sample may arrive without a wake-up: look often until it is here.
         let sleep = if has_model { MAX_SLEEP } else { RETRY_SLEEP };
         let fired = match attached.wait(sleep)? {
-            Wake::Terminate => break Ok(()),
+            Wake::Terminate => break Ok(RunEnd::Terminated),
             Wake::Timeout => None,
             Wake::Events(f) => Some(f),
         };
+        match check_during_run(commands.as_deref_mut()) {
+            Ok(None) => {}
+            Ok(Some(end)) => break Ok(end),
+            Err(e) => break Err(e),
+        }
         if fired.as_ref().is_some_and(|f| f.tick) {
             control.refresh()?;
             // Once the result is out, the perturb stage may go: only the plan matters then
@@ -57,7 +118,7 @@ pub fn run(options: &StageOptions) -> Result<(), ProcessError> {
             let check = if host.machine().is_finished() {
                 deps.check_supervisor()
             } else {
-                deps.check(&node)
+                deps.check(node)
             };
             if let Err(e) = check {
                 break Err(e);
@@ -76,7 +137,17 @@ pub fn run(options: &StageOptions) -> Result<(), ProcessError> {
                 continue;
             }
         }
-        for bytes in results.recv_all()? {
+        // The plan's deadline (the only control input routed here), then the results.
+        let mut inputs = Vec::new();
+        while let Some(bytes) = control_in.recv()? {
+            if let Ok(m) = decode(&bytes)
+                && routing::delivers(&m.event, Stage::Aggregate, 0)
+            {
+                inputs.push(bytes);
+            }
+        }
+        inputs.extend(results.recv_all()?);
+        for bytes in inputs {
             for out in deliver(&mut host, None, &bytes)? {
                 if routing::route(&out.event).channel != Channel::Control {
                     continue;

@@ -16,6 +16,9 @@ pub struct StageOptions {
     pub ipc: IpcConfig,
     /// Record to `DIR/<run-id>/`.
     pub record_dir: Option<PathBuf>,
+    /// Serve one run after another, as commands on standard input say
+    /// ([`crate::commands`]), instead of the one run read from it at start.
+    pub warm: bool,
 }
 
 /// Why a stage process stopped with an error.
@@ -36,6 +39,9 @@ pub enum ProcessError {
     Failed(String),
     #[error("interrupted: the run was cancelled")]
     Cancelled,
+    /// The request cannot be planned (the contour stage's answer); the stages stay up.
+    #[error("{0}")]
+    InvalidRequest(String),
 }
 
 /// The periodic tick of every stage loop (the pipeline's driver clock).

@@ -5,16 +5,58 @@
 
 use pushgrasp_events::Stage;
 use pushgrasp_ipc::{IpcNode, Role, WaitLoop, Wake};
-use pushgrasp_pipeline::StageHost;
 use pushgrasp_pipeline::routing::{self, Channel};
+use pushgrasp_pipeline::{HostError, StageHost};
 
+use crate::commands::{RunEnd, check_during_run};
 use crate::common::{Dependencies, MAX_SLEEP, ProcessError, StageOptions, TICK, recorder};
 
+/// The process's node and ports, open for as long as it lives.
+struct Ports {
+    node: IpcNode,
+    model_pub: pushgrasp_ipc::Publisher,
+}
+
+impl Ports {
+    fn open(options: &StageOptions) -> Result<Ports, ProcessError> {
+        let node = IpcNode::new(&options.ipc, Role::Contour)?;
+        Ok(Ports {
+            model_pub: node.model_publisher()?,
+            node,
+        })
+    }
+}
+
 pub fn run(options: &StageOptions) -> Result<(), ProcessError> {
+    if options.warm {
+        let ports = Ports::open(options)?;
+        let mut deps = Dependencies::new([Role::Plan]);
+        return crate::commands::serve(
+            options,
+            || {
+                ports.model_pub.refresh()?;
+                deps.check(&ports.node)
+            },
+            |options, start, info, commands| one_run(&ports, options, start, info, Some(commands)),
+        );
+    }
     let (start, info) = crate::bootstrap::start()?;
-    let info = &info;
-    let node = IpcNode::new(&options.ipc, Role::Contour)?;
-    let model_pub = node.model_publisher()?;
+    let ports = Ports::open(options)?;
+    one_run(&ports, options, start, &info, None).map(drop)
+}
+
+fn one_run(
+    ports: &Ports,
+    options: &StageOptions,
+    start: Vec<crate::bootstrap::Received>,
+    info: &pushgrasp_events::RunInfo,
+    mut commands: Option<&mut crate::commands::Commands>,
+) -> Result<RunEnd, ProcessError> {
+    let Ports { node, model_pub } = ports;
+    let input = match commands {
+        Some(_) => pushgrasp_ipc::InputFd::stdin(),
+        None => None,
+    };
     let mut host = StageHost::for_run(
         info,
         Stage::Contour,
@@ -22,18 +64,36 @@ pub fn run(options: &StageOptions) -> Result<(), ProcessError> {
         recorder(options, info, Stage::Contour, None)?,
     );
     let mut published = false;
+    // A warm contour answers a request it cannot build a model from and stays up.
+    let mut invalid = None;
     for (message, bytes) in &start {
-        for out in host.deliver_message(message, bytes)? {
+        let out = match host.deliver_message(message, bytes) {
+            Ok(out) => out,
+            Err(HostError::Stage(e)) if commands.is_some() => {
+                invalid = Some(e.to_string());
+                Vec::new()
+            }
+            Err(e) => return Err(e.into()),
+        };
+        for out in out {
             if routing::route(&out.event).channel == Channel::Model {
                 model_pub.send(&out.bytes)?;
                 published = true;
             }
         }
     }
-    if !published {
-        return Err(ProcessError::Bootstrap(
-            "no PlanRequest on standard input".into(),
-        ));
+    match invalid {
+        Some(why) => crate::commands::answer(&format!(
+            "{}{}",
+            crate::commands::INVALID,
+            crate::commands::escape(&why)
+        ))?,
+        None if !published => {
+            return Err(ProcessError::Bootstrap(
+                "no PlanRequest on standard input".into(),
+            ));
+        }
+        None => {}
     }
     let mut deps = Dependencies::new([Role::Plan]);
     let wait = WaitLoop::new()?;
@@ -42,16 +102,22 @@ pub fn run(options: &StageOptions) -> Result<(), ProcessError> {
         .into_iter()
         .map(|w| ((), w))
         .collect::<Vec<_>>();
-    let attached = wait.attach(&join, Some(TICK))?;
+    let attached = wait.attach_with_input(&join, input.as_ref().map(|fd| ((), fd)), Some(TICK))?;
     let result = loop {
-        match attached.wait(MAX_SLEEP)? {
-            Wake::Terminate => break Ok(()),
+        let wake = attached.wait(MAX_SLEEP)?;
+        match check_during_run(commands.as_deref_mut()) {
+            Ok(None) => {}
+            Ok(Some(end)) => break Ok(end),
+            Err(e) => break Err(e),
+        }
+        match wake {
+            Wake::Terminate => break Ok(RunEnd::Terminated),
             Wake::Timeout => {}
             Wake::Events(fired) => {
                 // Deliver the history to subscribers that joined.
                 model_pub.refresh()?;
                 if fired.tick
-                    && let Err(e) = deps.check(&node)
+                    && let Err(e) = deps.check(node)
                 {
                     break Err(e);
                 }

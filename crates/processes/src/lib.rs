@@ -20,15 +20,18 @@
 
 pub mod aggregate;
 pub mod bootstrap;
+pub mod commands;
 mod common;
 pub mod contour;
 pub mod perturb;
 pub mod supervisor;
+pub mod warm;
 pub mod worker;
 
 pub use common::{ProcessError, StageOptions};
 use pushgrasp_pipeline::routing::Channel;
 pub use supervisor::{Supervised, SupervisorConfig, supervise};
+pub use warm::{RestartPolicy, WarmOptions, WarmRequest, WarmServed, WarmStatus, WarmSupervisor};
 
 /// Which stage a process runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -103,7 +106,12 @@ pub fn listens(stage: pushgrasp_events::Stage) -> &'static [Channel] {
             Channel::Reply,
             Channel::Control,
         ],
-        Stage::Aggregate => &[Channel::Start, Channel::Model, Channel::Results],
+        Stage::Aggregate => &[
+            Channel::Start,
+            Channel::Model,
+            Channel::Results,
+            Channel::Control,
+        ],
     }
 }
 

@@ -10,6 +10,7 @@ use pushgrasp_ipc::{ClientId, IpcError, IpcNode, Role, WaitLoop, Wake, WorkReque
 use pushgrasp_pipeline::routing::{self, Channel};
 use pushgrasp_pipeline::{DriverInputs, Outgoing, StageHost};
 
+use crate::commands::{RunEnd, check_during_run};
 use crate::common::{
     Dependencies, MAX_SLEEP, ProcessError, RETRY_SLEEP, StageOptions, TICK, accept, deliver,
     recorder,
@@ -20,16 +21,64 @@ enum Source {
     Model,
     Work,
     Control,
+    Commands,
+}
+
+/// The process's node and ports, open for as long as it lives.
+struct Ports {
+    node: IpcNode,
+    model_sub: pushgrasp_ipc::Subscriber,
+    server: pushgrasp_ipc::WorkServer,
+    control: pushgrasp_ipc::Subscriber,
+    results: pushgrasp_ipc::Publisher,
+}
+
+impl Ports {
+    fn open(options: &StageOptions) -> Result<Ports, ProcessError> {
+        let node = IpcNode::new(&options.ipc, Role::Perturb)?;
+        Ok(Ports {
+            model_sub: node.model_subscriber()?,
+            server: node.work_server()?,
+            control: node.control_subscriber()?,
+            results: node.results_publisher()?,
+            node,
+        })
+    }
 }
 
 pub fn run(options: &StageOptions) -> Result<(), ProcessError> {
+    if options.warm {
+        let ports = Ports::open(options)?;
+        let mut deps = Dependencies::new([Role::Plan, Role::Aggregate]);
+        return crate::commands::serve(
+            options,
+            || deps.check(&ports.node),
+            |options, start, info, commands| one_run(&ports, options, start, info, Some(commands)),
+        );
+    }
     let (start, info) = crate::bootstrap::start()?;
-    let info = &info;
-    let node = IpcNode::new(&options.ipc, Role::Perturb)?;
-    let model_sub = node.model_subscriber()?;
-    let server = node.work_server()?;
-    let control = node.control_subscriber()?;
-    let results = node.results_publisher()?;
+    let ports = Ports::open(options)?;
+    one_run(&ports, options, start, &info, None).map(drop)
+}
+
+fn one_run(
+    ports: &Ports,
+    options: &StageOptions,
+    start: Vec<crate::bootstrap::Received>,
+    info: &pushgrasp_events::RunInfo,
+    mut commands: Option<&mut crate::commands::Commands>,
+) -> Result<RunEnd, ProcessError> {
+    let Ports {
+        node,
+        model_sub,
+        server,
+        control,
+        results,
+    } = ports;
+    let input = match commands {
+        Some(_) => pushgrasp_ipc::InputFd::stdin(),
+        None => None,
+    };
     let mut host = StageHost::for_run(
         info,
         Stage::Perturb,
@@ -46,12 +95,13 @@ pub fn run(options: &StageOptions) -> Result<(), ProcessError> {
     let mut has_model = false;
 
     let wait = WaitLoop::new()?;
-    let attached = wait.attach(
+    let attached = wait.attach_with_input(
         &[
             (Source::Model, model_sub.wakeup()),
             (Source::Work, server.wakeup()),
             (Source::Control, control.wakeup()),
         ],
+        input.as_ref().map(|fd| (Source::Commands, fd)),
         Some(TICK),
     )?;
     // Answers the waiting request of each batch's or idle reply's worker; publishes requeues.
@@ -86,12 +136,17 @@ pub fn run(options: &StageOptions) -> Result<(), ProcessError> {
         // The model's history sample may arrive without a wake-up: look often until it is here.
         let sleep = if has_model { MAX_SLEEP } else { RETRY_SLEEP };
         let fired = match attached.wait(sleep)? {
-            Wake::Terminate => break Ok(()),
+            Wake::Terminate => break Ok(RunEnd::Terminated),
             Wake::Timeout => None,
             Wake::Events(f) => Some(f),
         };
+        match check_during_run(commands.as_deref_mut()) {
+            Ok(None) => {}
+            Ok(Some(end)) => break Ok(end),
+            Err(e) => break Err(e),
+        }
         if fired.as_ref().is_some_and(|f| f.tick) {
-            if let Err(e) = deps.check(&node) {
+            if let Err(e) = deps.check(node) {
                 break Err(e);
             }
             // Every tick: a dead worker's client disappears only after a cleanup.
@@ -104,10 +159,21 @@ pub fn run(options: &StageOptions) -> Result<(), ProcessError> {
                 .collect();
             for (client, worker) in lost {
                 workers.remove(&client);
-                waiting.remove(&worker);
+                if waiting.get(&worker).is_some_and(|r| r.client() == client) {
+                    waiting.remove(&worker);
+                }
                 let (m, b) = local.message(Event::WorkerLost(WorkerLost { worker }));
                 let out = deliver(&mut host, Some(&m), &b)?;
                 dispatch(out, &mut waiting)?;
+                // A worker started again under the same number may already be waiting: the
+                // loss made the stage forget it, so its request is handed over once more.
+                if let Some(request) = waiting.get(&worker) {
+                    let bytes = request.payload().to_vec();
+                    if let Some(m) = accept(&mut host, &bytes)? {
+                        let out = deliver(&mut host, Some(&m), &bytes)?;
+                        dispatch(out, &mut waiting)?;
+                    }
+                }
             }
             if has_model {
                 let (m, b) = local.tick();

@@ -37,6 +37,8 @@ pub struct SupervisorConfig {
     pub cancel: Arc<AtomicBool>,
     /// How long stages get to finish their logs after being told to stop.
     pub stop_grace: Duration,
+    /// When it passes, the aggregator is told (a logged `Deadline`) to end the run.
+    pub deadline: Option<Instant>,
 }
 
 /// What a supervised run produced.
@@ -53,6 +55,8 @@ pub struct Supervised {
     pub stopped_workers: Vec<String>,
     /// Shared-memory or socket files of the prefix still present after cleanup.
     pub leftovers: Vec<PathBuf>,
+    /// Why the aggregator stopped sampling (its `Stop`).
+    pub stop: Option<StopReason>,
 }
 
 struct StageChild {
@@ -86,7 +90,7 @@ impl StageChild {
     }
 }
 
-fn describe(status: ExitStatus) -> String {
+pub(crate) fn describe(status: ExitStatus) -> String {
     use std::os::unix::process::ExitStatusExt;
     match (status.code(), status.signal()) {
         (Some(0), _) => "exited".into(),
@@ -285,13 +289,14 @@ pub fn supervise(
             .filter(|c| c.exited.is_some_and(|s| !s.success()))
             .map(|c| c.describe_exit())
             .collect::<Vec<_>>();
-        outcome.map(|(result, startup)| (result, startup, lost_workers, stopped_workers))
+        outcome
+            .map(|(result, startup, stop)| (result, startup, stop, lost_workers, stopped_workers))
     };
     plan.finish()?;
     // Every node of the prefix is gone now: remove what iceoryx2 left behind.
     let cleanup = cleanup_prefix(&config.ipc);
     let leftovers = leftover_files(&config.ipc).unwrap_or_default();
-    let (result, startup, lost_workers, stopped_workers) = outcome?;
+    let (result, startup, stop, lost_workers, stopped_workers) = outcome?;
     cleanup?;
     Ok(Supervised {
         result,
@@ -300,11 +305,12 @@ pub fn supervise(
         lost_workers,
         stopped_workers,
         leftovers,
+        stop,
     })
 }
 
 /// Whether process `pid` is stopped (by SIGSTOP or a tracer), from `/proc/<pid>/stat`.
-fn is_stopped(pid: u32) -> bool {
+pub(crate) fn is_stopped(pid: u32) -> bool {
     let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
         return false;
     };
@@ -314,7 +320,7 @@ fn is_stopped(pid: u32) -> bool {
         .is_some_and(|state| state == "T" || state == "t")
 }
 
-type PlanPorts = (
+pub(crate) type PlanPorts = (
     IpcNode,
     pushgrasp_ipc::Subscriber,
     pushgrasp_ipc::Subscriber,
@@ -322,7 +328,7 @@ type PlanPorts = (
 );
 
 /// The supervisor's node and ports: the model (for the scene), control in and out.
-fn plan_ports(ipc: &IpcConfig) -> Result<PlanPorts, ProcessError> {
+pub(crate) fn plan_ports(ipc: &IpcConfig) -> Result<PlanPorts, ProcessError> {
     let node = IpcNode::new(ipc, Role::Plan)?;
     let model_in = node.model_subscriber()?;
     let control_in = node.control_subscriber()?;
@@ -340,7 +346,7 @@ fn follow(
     children: &mut [StageChild],
     started: Instant,
     on_progress: &mut impl FnMut(&Progress),
-) -> Result<(PlanResult, Option<Duration>), ProcessError> {
+) -> Result<(PlanResult, Option<Duration>, Option<StopReason>), ProcessError> {
     let wait = WaitLoop::new()?;
     let attached = wait.attach(
         &[((), control_in.wakeup()), ((), model_in.wakeup())],
@@ -349,8 +355,17 @@ fn follow(
     let mut startup = None;
     // The model, for the recording's Foxglove scene.
     let mut model: Option<pushgrasp_core::ObjectModel> = None;
+    let mut deadline_sent = false;
+    let mut stop = None;
     loop {
-        let fired = match attached.wait(MAX_SLEEP)? {
+        let sleep = match config.deadline {
+            Some(d) if !deadline_sent => d
+                .saturating_duration_since(Instant::now())
+                .min(MAX_SLEEP)
+                .max(Duration::from_millis(1)),
+            _ => MAX_SLEEP,
+        };
+        let fired = match attached.wait(sleep)? {
             Wake::Terminate => {
                 config.cancel.store(true, Ordering::Relaxed);
                 None
@@ -393,9 +408,12 @@ fn follow(
                 Event::PlanResult(r) => {
                     plan.deliver_message(&message, &bytes)?;
                     log_scene(plan, model.as_ref(), Some(&r.report))?;
-                    return Ok((r.clone(), startup));
+                    return Ok((r.clone(), startup, stop));
                 }
-                Event::Stop(_) => {
+                Event::Stop(s) => {
+                    if message.header.stage == Stage::Aggregate {
+                        stop = Some(s.reason);
+                    }
                     plan.deliver_message(&message, &bytes)?;
                 }
                 _ => {}
@@ -408,6 +426,18 @@ fn follow(
             })])?;
             let _ = control_out.send(&stop[0].bytes);
             return Err(ProcessError::Cancelled);
+        }
+        if let Some(deadline) = config.deadline
+            && Instant::now() >= deadline
+            && (!deadline_sent || fired.as_ref().is_none_or(|f| f.tick))
+        {
+            // Sent again on every tick until the result: a control subscriber keeps only
+            // its newest samples.
+            let message = plan.send(vec![Event::Deadline(pushgrasp_events::Deadline {
+                after_ms: started.elapsed().as_millis() as u64,
+            })])?;
+            let _ = control_out.send(&message[0].bytes);
+            deadline_sent = true;
         }
         if fired.is_none_or(|f| f.tick) {
             node.cleanup_dead_nodes();

@@ -11,6 +11,7 @@ use pushgrasp_ipc::{IpcError, IpcNode, PendingWork, Role, WaitLoop, Wake};
 use pushgrasp_pipeline::StageHost;
 use pushgrasp_pipeline::routing::{self, Channel};
 
+use crate::commands::{RunEnd, check_during_run};
 use crate::common::{
     Dependencies, MAX_SLEEP, ProcessError, RETRY_SLEEP, StageOptions, TICK, accept, deliver,
     recorder,
@@ -21,6 +22,7 @@ enum Source {
     Model,
     Work,
     Control,
+    Commands,
 }
 
 /// How long a worker waits for a work server before giving up.
@@ -29,14 +31,65 @@ const NO_SERVER_LIMIT: Duration = Duration::from_secs(10);
 /// How long a worker keeps retrying results the aggregator does not take.
 const GIVE_UP_AFTER: Duration = Duration::from_secs(30);
 
+/// The process's node and ports, open for as long as it lives.
+struct Ports {
+    node: IpcNode,
+    model_sub: pushgrasp_ipc::Subscriber,
+    work: pushgrasp_ipc::WorkClient,
+    results: pushgrasp_ipc::Publisher,
+    control: pushgrasp_ipc::Subscriber,
+}
+
+impl Ports {
+    fn open(instance: u32, options: &StageOptions) -> Result<Ports, ProcessError> {
+        let node = IpcNode::new(&options.ipc, Role::Worker(instance))?;
+        Ok(Ports {
+            model_sub: node.model_subscriber()?,
+            work: node.work_client()?,
+            results: node.results_publisher()?,
+            control: node.control_subscriber()?,
+            node,
+        })
+    }
+}
+
 pub fn run(instance: u32, options: &StageOptions) -> Result<(), ProcessError> {
+    if options.warm {
+        let ports = Ports::open(instance, options)?;
+        let mut deps = Dependencies::new([Role::Plan, Role::Perturb, Role::Aggregate]);
+        return crate::commands::serve(
+            options,
+            || deps.check(&ports.node),
+            |options, start, info, commands| {
+                one_run(instance, &ports, options, start, info, Some(commands))
+            },
+        );
+    }
     let (start, info) = crate::bootstrap::start()?;
-    let info = &info;
-    let node = IpcNode::new(&options.ipc, Role::Worker(instance))?;
-    let model_sub = node.model_subscriber()?;
-    let work = node.work_client()?;
-    let results = node.results_publisher()?;
-    let control = node.control_subscriber()?;
+    let ports = Ports::open(instance, options)?;
+    one_run(instance, &ports, options, start, &info, None).map(drop)
+}
+
+fn one_run(
+    instance: u32,
+    ports: &Ports,
+    options: &StageOptions,
+    start: Vec<crate::bootstrap::Received>,
+    info: &pushgrasp_events::RunInfo,
+    mut commands: Option<&mut crate::commands::Commands>,
+) -> Result<RunEnd, ProcessError> {
+    let Ports {
+        node,
+        model_sub,
+        work,
+        results,
+        control,
+    } = ports;
+    let warm = commands.is_some();
+    let input = match commands {
+        Some(_) => pushgrasp_ipc::InputFd::stdin(),
+        None => None,
+    };
     let mut host = StageHost::for_run(
         info,
         Stage::Worker,
@@ -47,12 +100,13 @@ pub fn run(instance: u32, options: &StageOptions) -> Result<(), ProcessError> {
     host.deliver_message(message, bytes)?;
     let mut deps = Dependencies::new([Role::Plan, Role::Perturb, Role::Aggregate]);
     let wait = WaitLoop::new()?;
-    let attached = wait.attach(
+    let attached = wait.attach_with_input(
         &[
             (Source::Model, model_sub.wakeup()),
             (Source::Work, work.wakeup()),
             (Source::Control, control.wakeup()),
         ],
+        input.as_ref().map(|fd| (Source::Commands, fd)),
         Some(TICK),
     )?;
     // The request in flight (with its bytes, to ask again if the server drops it).
@@ -74,12 +128,17 @@ pub fn run(instance: u32, options: &StageOptions) -> Result<(), ProcessError> {
             MAX_SLEEP
         };
         let fired = match attached.wait(sleep)? {
-            Wake::Terminate => break Ok(()),
+            Wake::Terminate => break Ok(RunEnd::Terminated),
             Wake::Timeout => None,
             Wake::Events(f) => Some(f),
         };
+        match check_during_run(commands.as_deref_mut()) {
+            Ok(None) => {}
+            Ok(Some(end)) => break Ok(end),
+            Err(e) => break Err(e),
+        }
         if fired.as_ref().is_some_and(|f| f.tick)
-            && let Err(e) = deps.check(&node)
+            && let Err(e) = deps.check(node)
         {
             break Err(e);
         }
@@ -165,8 +224,9 @@ pub fn run(instance: u32, options: &StageOptions) -> Result<(), ProcessError> {
         }
         // Published results live in this process's shared memory until the
         // aggregator has read them: stay (idle) until the run is decided.
-        if decided && unsent.is_empty() {
-            break Ok(());
+        // A warm worker stays in the run until the supervisor ends it.
+        if decided && unsent.is_empty() && !warm {
+            break Ok(RunEnd::Done);
         }
     };
     host.finish()?;

@@ -18,12 +18,16 @@
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
-use pushgrasp_events::{PlanRequest, PlanResult, Progress, RunInfo};
+use pushgrasp_events::{PlanRequest, PlanResult, Progress, RunInfo, StopReason};
 use pushgrasp_ipc::{IpcConfig, Prefix};
 use pushgrasp_pipeline::{RunConfig, RunError, run_in_process};
 use pushgrasp_processes::{ProcessError, SupervisorConfig, supervise};
+
+mod warm;
+pub use pushgrasp_processes::RestartPolicy;
+pub use warm::{WarmConfig, WarmHealth, WarmPipeline};
 
 /// How the stages of a run are driven.
 #[derive(Debug, Clone)]
@@ -85,6 +89,10 @@ pub struct Run {
     pub record_dir: Option<PathBuf>,
     /// Set (e.g. by a signal) to cancel the run; every stage then finishes its log.
     pub cancel: Arc<AtomicBool>,
+    /// When it passes, the run ends with the result folded so far, stopped by
+    /// [`StopReason::Deadline`] (in every mode; recorded and replayable: the
+    /// stages learn it from a logged `Deadline` event, not from a clock).
+    pub deadline: Option<Instant>,
     pub mode: Mode,
 }
 
@@ -102,6 +110,8 @@ pub struct Finished {
     pub stopped_workers: Vec<String>,
     /// Shared-memory files of the run that could not be removed.
     pub leftovers: Vec<PathBuf>,
+    /// Why the aggregator stopped sampling: all folded, the stop rule, or the deadline.
+    pub stop: Option<StopReason>,
 }
 
 /// Why a run failed.
@@ -114,6 +124,9 @@ pub enum RunFailure {
     InProcess(RunError),
     #[error(transparent)]
     Processes(ProcessError),
+    /// The request cannot be planned (the message `plan` gives for the same input).
+    #[error("{0}")]
+    InvalidRequest(String),
 }
 
 impl Run {
@@ -126,6 +139,7 @@ impl Run {
             workers,
             record_dir: None,
             cancel: Arc::default(),
+            deadline: None,
             mode,
         }
     }
@@ -140,6 +154,7 @@ impl Run {
                     workers,
                     record_dir: self.record_dir.clone(),
                     cancel: self.cancel.clone(),
+                    deadline: self.deadline,
                 };
                 run_in_process(self.request.clone(), &config, on_progress)
                     .map(|o| Finished {
@@ -149,6 +164,7 @@ impl Run {
                         lost_workers: Vec::new(),
                         stopped_workers: Vec::new(),
                         leftovers: Vec::new(),
+                        stop: o.stop,
                     })
                     .map_err(|e| match e {
                         RunError::Cancelled => RunFailure::Cancelled,
@@ -165,6 +181,7 @@ impl Run {
                     request: self.request.clone(),
                     cancel: self.cancel.clone(),
                     stop_grace: p.stop_grace,
+                    deadline: self.deadline,
                 };
                 supervise(&config, on_progress)
                     .map(|s| Finished {
@@ -174,6 +191,7 @@ impl Run {
                         lost_workers: s.lost_workers,
                         stopped_workers: s.stopped_workers,
                         leftovers: s.leftovers,
+                        stop: s.stop,
                     })
                     .map_err(|e| match e {
                         ProcessError::Cancelled => RunFailure::Cancelled,

@@ -58,5 +58,6 @@ pub fn config(
         workers,
         record_dir: record.map(|p| p.to_path_buf()),
         cancel: Arc::new(AtomicBool::new(false)),
+        deadline: None,
     }
 }

@@ -1,0 +1,785 @@
+//! The warm supervisor: stage processes started once under one prefix that
+//! serve one run after another (the station's pipeline).
+//!
+//! Each run is handed to every process on its standard input
+//! ([`crate::commands`]) with the start-up messages the routing table gives
+//! its stage; the processes answer `ended` once their log of the run is
+//! complete, so a run directory is finished when [`WarmSupervisor::execute`]
+//! returns. Messages of an earlier run that are still in flight are refused
+//! by the run-id checks every stage makes.
+//!
+//! Faults: a worker that dies is started again under the same number (after
+//! a backoff, within a limit per minute) and its leases are issued again, so
+//! the run in flight gets the same result. A contour, perturb or aggregate
+//! process that dies fails the run in flight; the whole set of processes is
+//! then started again before the next run.
+
+use std::collections::VecDeque;
+use std::io::{BufRead, BufReader, Read, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdin, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use pushgrasp_events::{
+    Event, PlanRequest, PlanResult, Progress, RunInfo, Stage, Stop, StopReason, decode,
+};
+use pushgrasp_ipc::{IpcConfig, WaitLoop, Wake, cleanup_prefix, leftover_files};
+use pushgrasp_pipeline::{Machine, Recorder, StageHost, log_scene, routing};
+
+use crate::StageKind;
+use crate::commands::{self, INVALID};
+use crate::common::{MAX_SLEEP, ProcessError, SUPERVISOR_PID_ENV, TICK};
+use crate::supervisor::{PlanPorts, describe, plan_ports};
+
+/// How long the processes may take to open their ports.
+const STARTUP_LIMIT: Duration = Duration::from_secs(30);
+
+/// How long the stages may take to publish the object model of a run.
+const MODEL_LIMIT: Duration = Duration::from_secs(30);
+
+/// When and how often a stage process that died is started again.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RestartPolicy {
+    /// Wait before restarting a process after the first death in a minute.
+    pub backoff_initial: Duration,
+    /// The wait doubles with every further restart within a minute, up to this.
+    pub backoff_max: Duration,
+    /// At most this many restarts in any minute; beyond that the pipeline
+    /// gives up, and every run fails until it is shut down.
+    pub max_per_minute: u32,
+}
+
+impl Default for RestartPolicy {
+    fn default() -> Self {
+        RestartPolicy {
+            backoff_initial: Duration::from_millis(10),
+            backoff_max: Duration::from_secs(2),
+            max_per_minute: 20,
+        }
+    }
+}
+
+/// How to run the warm processes.
+#[derive(Debug, Clone)]
+pub struct WarmOptions {
+    /// The services of every run, under one prefix.
+    pub ipc: IpcConfig,
+    /// The `pushgrasp` executable that runs `stage ... --warm`.
+    pub exe: PathBuf,
+    pub workers: u32,
+    /// How long stages get to end a run, or to finish their logs when stopped.
+    pub stop_grace: Duration,
+    pub restart: RestartPolicy,
+}
+
+/// One run for the warm processes.
+#[derive(Debug, Clone, Copy)]
+pub struct WarmRequest<'a> {
+    pub run_info: &'a RunInfo,
+    pub request: &'a PlanRequest,
+    /// Record every stage to `DIR/<run-id>/`.
+    pub record_dir: Option<&'a Path>,
+    /// Set to cancel this run (the processes stay up).
+    pub cancel: &'a AtomicBool,
+    /// When the run must end with the result folded so far.
+    pub deadline: Option<Instant>,
+}
+
+/// What a warm run produced.
+#[derive(Debug, Clone)]
+pub struct WarmServed {
+    pub result: PlanResult,
+    pub run_dir: Option<PathBuf>,
+    /// Workers that died during the run (started again; their leases were issued again).
+    pub lost_workers: Vec<String>,
+    /// Why the aggregator stopped sampling (its `Stop`).
+    pub stop: Option<StopReason>,
+}
+
+/// The state of the warm processes.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct WarmStatus {
+    pub alive: usize,
+    pub expected: usize,
+    pub restarts: u64,
+    pub failed: Option<String>,
+}
+
+struct WarmChild {
+    /// Which start this is (answers on standard output carry it).
+    id: u64,
+    kind: StageKind,
+    child: Child,
+    stdin: Option<ChildStdin>,
+    stderr: Arc<Mutex<String>>,
+    exited: Option<ExitStatus>,
+    ready: bool,
+    /// Handed the current run and not yet answered `ended`.
+    in_run: bool,
+}
+
+impl WarmChild {
+    fn describe_exit(&self) -> String {
+        let status = match self.exited {
+            Some(s) => describe(s),
+            None => "is still running".into(),
+        };
+        let err = self
+            .stderr
+            .lock()
+            .map(|s| s.trim().to_string())
+            .unwrap_or_default();
+        match err.lines().last() {
+            Some(last) if !last.is_empty() => {
+                format!("the {} stage {status}: {last}", self.kind.label())
+            }
+            _ => format!("the {} stage {status}", self.kind.label()),
+        }
+    }
+
+    fn send(&mut self, frames: &[u8]) -> bool {
+        match &mut self.stdin {
+            Some(stdin) => stdin.write_all(frames).and_then(|_| stdin.flush()).is_ok(),
+            None => false,
+        }
+    }
+
+    fn reap(&mut self) -> bool {
+        if self.exited.is_none()
+            && let Ok(Some(s)) = self.child.try_wait()
+        {
+            self.exited = Some(s);
+            self.in_run = false;
+        }
+        self.exited.is_some()
+    }
+}
+
+/// The processes and the supervisor's own ports of one start of the pipeline.
+struct Generation {
+    children: Vec<WarmChild>,
+    ports: Option<PlanPorts>,
+}
+
+/// Stage processes that stay up and serve one run after another.
+pub struct WarmSupervisor {
+    options: WarmOptions,
+    generation: Generation,
+    lines_tx: Sender<(u64, String)>,
+    lines: Receiver<(u64, String)>,
+    next_id: u64,
+    restarts: u64,
+    restart_times: VecDeque<Instant>,
+    failed: Option<String>,
+}
+
+impl std::fmt::Debug for WarmSupervisor {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("WarmSupervisor")
+            .field("prefix", self.options.ipc.prefix())
+            .field("workers", &self.options.workers)
+            .field("restarts", &self.restarts)
+            .field("failed", &self.failed)
+            .finish()
+    }
+}
+
+/// Whether process `pid` is alive (not gone, not a zombie).
+fn alive(pid: u32) -> bool {
+    let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+        return false;
+    };
+    stat.rsplit_once(')')
+        .and_then(|(_, rest)| rest.split_whitespace().next())
+        .is_some_and(|state| state != "Z" && state != "X")
+}
+
+impl WarmSupervisor {
+    /// Starts every stage process and waits until each has opened its ports.
+    pub fn start(options: WarmOptions) -> Result<WarmSupervisor, ProcessError> {
+        let (lines_tx, lines) = mpsc::channel();
+        let mut supervisor = WarmSupervisor {
+            options,
+            generation: Generation {
+                children: Vec::new(),
+                ports: None,
+            },
+            lines_tx,
+            lines,
+            next_id: 0,
+            restarts: 0,
+            restart_times: VecDeque::new(),
+            failed: None,
+        };
+        if let Err(e) = supervisor.start_generation() {
+            supervisor.stop_generation();
+            return Err(e);
+        }
+        Ok(supervisor)
+    }
+
+    fn kinds(&self) -> Vec<StageKind> {
+        // The work server and the results subscriber first, as in a one-shot run.
+        let mut kinds = vec![StageKind::Perturb, StageKind::Aggregate];
+        kinds.extend((0..self.options.workers.max(1)).map(StageKind::Worker));
+        kinds.push(StageKind::Contour);
+        kinds
+    }
+
+    fn start_generation(&mut self) -> Result<(), ProcessError> {
+        let kinds = self.kinds();
+        let first = self.spawn(kinds[0])?;
+        self.generation.children.push(first);
+        self.generation.ports = Some(plan_ports(&self.options.ipc)?);
+        for &kind in &kinds[1..] {
+            let child = self.spawn(kind)?;
+            self.generation.children.push(child);
+        }
+        let until = Instant::now() + STARTUP_LIMIT;
+        while self.generation.children.iter().any(|c| !c.ready) {
+            if let Some(dead) = self
+                .generation
+                .children
+                .iter_mut()
+                .find_map(|c| c.reap().then_some(c))
+            {
+                std::thread::sleep(Duration::from_millis(50));
+                return Err(ProcessError::Failed(format!(
+                    "starting the warm pipeline: {}",
+                    dead.describe_exit()
+                )));
+            }
+            if Instant::now() > until {
+                return Err(ProcessError::Failed(format!(
+                    "the stage processes did not start within {} s",
+                    STARTUP_LIMIT.as_secs()
+                )));
+            }
+            self.pump(Duration::from_millis(20));
+        }
+        Ok(())
+    }
+
+    fn spawn(&mut self, kind: StageKind) -> Result<WarmChild, ProcessError> {
+        let mut cmd = Command::new(&self.options.exe);
+        cmd.arg("stage");
+        match kind {
+            StageKind::Worker(n) => cmd.args(["worker", "--instance", &n.to_string()]),
+            other => cmd.arg(other.label()),
+        };
+        cmd.arg("--warm")
+            .envs(self.options.ipc.to_env())
+            .env(SUPERVISOR_PID_ENV, std::process::id().to_string())
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped());
+        let mut child = cmd.spawn().map_err(|e| {
+            ProcessError::Failed(format!(
+                "could not start the {} stage ({}): {e}",
+                kind.label(),
+                self.options.exe.display()
+            ))
+        })?;
+        let id = self.next_id;
+        self.next_id += 1;
+        if let Some(out) = child.stdout.take() {
+            let tx = self.lines_tx.clone();
+            std::thread::spawn(move || {
+                for line in BufReader::new(out).lines() {
+                    let Ok(line) = line else { break };
+                    if tx.send((id, line)).is_err() {
+                        break;
+                    }
+                }
+            });
+        }
+        let stderr = Arc::new(Mutex::new(String::new()));
+        if let Some(mut pipe) = child.stderr.take() {
+            let sink = stderr.clone();
+            std::thread::spawn(move || {
+                let mut buf = [0u8; 4096];
+                while let Ok(n) = pipe.read(&mut buf) {
+                    if n == 0 {
+                        break;
+                    }
+                    if let Ok(mut s) = sink.lock() {
+                        s.push_str(&String::from_utf8_lossy(&buf[..n]));
+                        // Only the last lines matter (the cause of a death).
+                        if s.len() > 64 << 10 {
+                            let cut = s.len() - (16 << 10);
+                            let cut = (cut..s.len()).find(|&i| s.is_char_boundary(i)).unwrap_or(0);
+                            s.drain(..cut);
+                        }
+                    }
+                }
+            });
+        }
+        Ok(WarmChild {
+            id,
+            kind,
+            stdin: child.stdin.take(),
+            child,
+            stderr,
+            exited: None,
+            ready: false,
+            in_run: false,
+        })
+    }
+
+    /// Waits up to `timeout` for an answer of a stage and applies it; returns an
+    /// `invalid` answer's reason.
+    fn pump(&mut self, timeout: Duration) -> Option<String> {
+        let first = match self.lines.recv_timeout(timeout) {
+            Ok(l) => l,
+            Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => return None,
+        };
+        let mut invalid = None;
+        let mut next = Some(first);
+        while let Some((id, line)) = next {
+            if let Some(c) = self.generation.children.iter_mut().find(|c| c.id == id) {
+                match line.as_str() {
+                    "ready" => c.ready = true,
+                    "ended" => c.in_run = false,
+                    other => {
+                        if let Some(why) = other.strip_prefix(INVALID) {
+                            invalid = Some(commands::unescape(why));
+                        }
+                    }
+                }
+            }
+            next = self.lines.try_recv().ok();
+        }
+        invalid
+    }
+
+    /// Stops every process (SIGTERM, then SIGKILL after the grace), drops the
+    /// supervisor's ports and removes the prefix's shared memory.
+    fn stop_generation(&mut self) {
+        use nix::sys::signal::{Signal, kill};
+        use nix::unistd::Pid;
+        let children = &mut self.generation.children;
+        for c in children.iter_mut() {
+            if c.reap() {
+                continue;
+            }
+            let pid = Pid::from_raw(c.child.id() as i32);
+            let _ = kill(pid, Signal::SIGTERM);
+            let _ = kill(pid, Signal::SIGCONT);
+        }
+        let until = Instant::now() + self.options.stop_grace;
+        while Instant::now() < until && children.iter_mut().any(|c| !c.reap()) {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        for c in children.iter_mut() {
+            if c.reap() {
+                continue;
+            }
+            let _ = c.child.kill();
+            c.exited = c.child.wait().ok();
+        }
+        children.clear();
+        self.generation.ports = None;
+        let _ = cleanup_prefix(&self.options.ipc);
+    }
+
+    /// Counts a restart against the policy; the wait before it, or `Err` if the
+    /// limit per minute is reached (the pipeline then stops serving).
+    fn allow_restart(&mut self, what: &str) -> Result<Duration, ProcessError> {
+        let now = Instant::now();
+        while self
+            .restart_times
+            .front()
+            .is_some_and(|t| now.duration_since(*t) > Duration::from_secs(60))
+        {
+            self.restart_times.pop_front();
+        }
+        let policy = self.options.restart;
+        if self.restart_times.len() >= policy.max_per_minute as usize {
+            let why = format!(
+                "{what}: more than {} restarts within a minute; the pipeline gave up",
+                policy.max_per_minute
+            );
+            self.failed = Some(why.clone());
+            return Err(ProcessError::Failed(why));
+        }
+        let doublings = self.restart_times.len().min(16) as u32;
+        self.restart_times.push_back(now);
+        self.restarts += 1;
+        Ok(policy
+            .backoff_initial
+            .saturating_mul(1 << doublings)
+            .min(policy.backoff_max))
+    }
+
+    /// Before a run: replaces dead workers; starts everything again if another
+    /// stage died.
+    fn heal(&mut self) -> Result<(), ProcessError> {
+        let mut dead_workers = Vec::new();
+        let mut dead_other = None;
+        for c in &mut self.generation.children {
+            if c.reap() {
+                match c.kind {
+                    StageKind::Worker(_) => dead_workers.push(c.id),
+                    _ => dead_other = Some(c.describe_exit()),
+                }
+            }
+        }
+        if self.generation.ports.is_none() {
+            dead_other.get_or_insert_with(|| "the pipeline is stopped".into());
+        }
+        if let Some(why) = dead_other {
+            let wait = self.allow_restart(&why)?;
+            self.stop_generation();
+            std::thread::sleep(wait);
+            if let Err(e) = self.start_generation() {
+                self.stop_generation();
+                return Err(e);
+            }
+            return Ok(());
+        }
+        for id in dead_workers {
+            let why = self
+                .generation
+                .children
+                .iter()
+                .find(|c| c.id == id)
+                .map(WarmChild::describe_exit)
+                .unwrap_or_default();
+            let wait = self.allow_restart(&why)?;
+            std::thread::sleep(wait);
+            self.replace(id, None)?;
+        }
+        Ok(())
+    }
+
+    /// Starts the process `id` again under the same stage and number; hands it
+    /// `begin` (the run in flight) if there is one.
+    fn replace(&mut self, id: u64, begin: Option<&[u8]>) -> Result<(), ProcessError> {
+        let Some(slot) = self.generation.children.iter().position(|c| c.id == id) else {
+            return Ok(());
+        };
+        let kind = self.generation.children[slot].kind;
+        let mut child = self.spawn(kind)?;
+        if let Some(frames) = begin {
+            child.in_run = child.send(frames);
+        }
+        self.generation.children[slot] = child;
+        Ok(())
+    }
+
+    /// Processes up, expected, restarts so far and why the pipeline gave up.
+    pub fn status(&self) -> WarmStatus {
+        WarmStatus {
+            alive: self
+                .generation
+                .children
+                .iter()
+                .filter(|c| c.exited.is_none() && alive(c.child.id()))
+                .count(),
+            expected: self.kinds().len(),
+            restarts: self.restarts,
+            failed: self.failed.clone(),
+        }
+    }
+
+    /// The process ids of the stage processes, labelled (`perturb`, `worker-1`, ...).
+    pub fn pids(&self) -> Vec<(String, u32)> {
+        self.generation
+            .children
+            .iter()
+            .filter(|c| c.exited.is_none())
+            .map(|c| (c.kind.label(), c.child.id()))
+            .collect()
+    }
+
+    /// Runs one plan through the warm processes; calls `on_progress` for every
+    /// progress event.
+    pub fn execute(
+        &mut self,
+        run: &WarmRequest<'_>,
+        mut on_progress: impl FnMut(&Progress),
+    ) -> Result<WarmServed, ProcessError> {
+        if let Some(why) = &self.failed {
+            return Err(ProcessError::Failed(why.clone()));
+        }
+        self.heal()?;
+        let info = run.run_info;
+        let run_dir = run.record_dir.map(|d| d.join(&info.run_id));
+        let recorder = match run.record_dir {
+            Some(dir) => Some(Recorder::create(dir, info, Stage::Plan, None)?),
+            None => None,
+        };
+        let mut plan = StageHost::for_run(info, Stage::Plan, 0, recorder);
+        let opening = plan.send(vec![
+            Event::RunInfo(info.clone()),
+            Event::PlanRequest(run.request.clone()),
+        ])?;
+        let begin_of = |kind: StageKind| -> Vec<u8> {
+            let messages: Vec<&[u8]> = opening
+                .iter()
+                .filter(|o| routing::delivers(&o.event, kind.stage(), kind.instance()))
+                .map(|o| o.bytes.as_slice())
+                .collect();
+            commands::encode_begin(&messages, run.record_dir)
+        };
+        let begins: Vec<(StageKind, Vec<u8>)> =
+            self.kinds().into_iter().map(|k| (k, begin_of(k))).collect();
+        let begin_for = |kind: StageKind| {
+            begins
+                .iter()
+                .find(|(k, _)| *k == kind)
+                .map(|(_, b)| b.as_slice())
+        };
+        for c in &mut self.generation.children {
+            if let Some(frames) = begin_for(c.kind) {
+                // A process that cannot take it is dead: noticed on the first tick.
+                c.in_run = c.send(frames);
+            }
+        }
+        let mut lost_workers = Vec::new();
+        let mut stop = None;
+        let outcome = self.follow(
+            run,
+            &mut plan,
+            &begin_for,
+            (&mut lost_workers, &mut stop),
+            &mut on_progress,
+        );
+        let stage_died = matches!(outcome, Err(ProcessError::PeerDied(_)));
+        self.end_run();
+        plan.finish()?;
+        if stage_died {
+            // Started again now, so the next run finds the pipeline whole.
+            if let Err(e) = self.heal() {
+                self.failed.get_or_insert_with(|| e.to_string());
+            }
+        }
+        let result = match outcome {
+            Ok(r) => r,
+            Err(ProcessError::PeerDied(why)) => {
+                return Err(ProcessError::Failed(format!(
+                    "{why}; the run failed and the stages were started again"
+                )));
+            }
+            Err(e) => return Err(e),
+        };
+        Ok(WarmServed {
+            result,
+            run_dir,
+            lost_workers,
+            stop,
+        })
+    }
+
+    /// Follows the run to its result. A stage other than a worker that dies
+    /// ends it with [`ProcessError::PeerDied`] (carrying the description).
+    fn follow<'b>(
+        &mut self,
+        run: &WarmRequest<'_>,
+        plan: &mut StageHost<Machine>,
+        begin_for: &impl Fn(StageKind) -> Option<&'b [u8]>,
+        (lost_workers, stop): (&mut Vec<String>, &mut Option<StopReason>),
+        on_progress: &mut impl FnMut(&Progress),
+    ) -> Result<PlanResult, ProcessError> {
+        let started = Instant::now();
+        let ports = self
+            .generation
+            .ports
+            .take()
+            .ok_or_else(|| ProcessError::Failed("the pipeline is stopped".into()))?;
+        let outcome: Result<PlanResult, ProcessError> = (|| {
+            let (node, model_in, control_in, control_out) = &ports;
+            let wait = WaitLoop::new()?;
+            let attached = wait.attach(
+                &[((), control_in.wakeup()), ((), model_in.wakeup())],
+                Some(TICK),
+            )?;
+            let mut model: Option<pushgrasp_core::ObjectModel> = None;
+            let mut replacements: Vec<(Instant, u64)> = Vec::new();
+            let mut deadline_sent = false;
+            loop {
+                let sleep = match run.deadline {
+                    Some(d) if !deadline_sent => d
+                        .saturating_duration_since(Instant::now())
+                        .min(MAX_SLEEP)
+                        .max(Duration::from_millis(1)),
+                    _ => MAX_SLEEP,
+                };
+                let fired = match attached.wait(sleep)? {
+                    Wake::Terminate => {
+                        run.cancel.store(true, Ordering::Relaxed);
+                        None
+                    }
+                    Wake::Timeout => None,
+                    Wake::Events(f) => Some(f),
+                };
+                while let Some(bytes) = model_in.recv()? {
+                    if model.is_none()
+                        && let Ok(message) = decode(&bytes)
+                        && let Event::ObjectModel(m) = &message.event
+                        && message.header.run_id == run.run_info.run_id
+                        && plan.admit(&message, &bytes)?
+                    {
+                        model = m.to_model().ok();
+                        log_scene(plan, model.as_ref(), None)?;
+                    }
+                }
+                while let Some(bytes) = control_in.recv()? {
+                    let Ok(message) = decode(&bytes) else {
+                        plan.deliver(&bytes)?;
+                        continue;
+                    };
+                    // Another run's messages (an earlier run's last progress) are refused.
+                    if !plan.admit(&message, &bytes)? {
+                        continue;
+                    }
+                    match &message.event {
+                        Event::Progress(p) => {
+                            on_progress(p);
+                            plan.deliver_message(&message, &bytes)?;
+                        }
+                        Event::PlanResult(r) => {
+                            plan.deliver_message(&message, &bytes)?;
+                            log_scene(plan, model.as_ref(), Some(&r.report))?;
+                            return Ok(r.clone());
+                        }
+                        Event::Stop(s) => {
+                            if message.header.stage == Stage::Aggregate {
+                                *stop = Some(s.reason);
+                            }
+                            plan.deliver_message(&message, &bytes)?;
+                        }
+                        _ => {}
+                    }
+                }
+                if let Some(why) = self.pump(Duration::ZERO) {
+                    return Err(ProcessError::InvalidRequest(why));
+                }
+                if run.cancel.load(Ordering::Relaxed) {
+                    let stop = plan.send(vec![Event::Stop(Stop {
+                        reason: StopReason::Cancelled,
+                        perturbations: 0,
+                    })])?;
+                    let _ = control_out.send(&stop[0].bytes);
+                    return Err(ProcessError::Cancelled);
+                }
+                if let Some(deadline) = run.deadline
+                    && Instant::now() >= deadline
+                    && (!deadline_sent || fired.as_ref().is_none_or(|f| f.tick))
+                {
+                    // Sent again on every tick until the result: a control subscriber
+                    // keeps only its newest samples.
+                    let message = plan.send(vec![Event::Deadline(pushgrasp_events::Deadline {
+                        after_ms: started.elapsed().as_millis() as u64,
+                    })])?;
+                    let _ = control_out.send(&message[0].bytes);
+                    deadline_sent = true;
+                }
+                if model.is_none() && started.elapsed() > MODEL_LIMIT {
+                    return Err(ProcessError::Failed(format!(
+                        "the stages did not start the run: no object model after {} s",
+                        MODEL_LIMIT.as_secs()
+                    )));
+                }
+                let now = Instant::now();
+                let due: Vec<u64> = replacements
+                    .iter()
+                    .filter(|(t, _)| *t <= now)
+                    .map(|(_, id)| *id)
+                    .collect();
+                replacements.retain(|(t, _)| *t > now);
+                for id in due {
+                    let kind = self
+                        .generation
+                        .children
+                        .iter()
+                        .find(|c| c.id == id)
+                        .map(|c| c.kind);
+                    let begin = kind.and_then(begin_for);
+                    self.replace(id, begin)?;
+                }
+                if fired.is_none_or(|f| f.tick) {
+                    node.cleanup_dead_nodes();
+                    let _ = control_out.refresh();
+                    let mut died = Vec::new();
+                    for c in &mut self.generation.children {
+                        let was_running = c.exited.is_none();
+                        if c.reap() && was_running {
+                            died.push((c.id, c.kind, c.describe_exit()));
+                        }
+                    }
+                    for (id, kind, why) in died {
+                        if !matches!(kind, StageKind::Worker(_)) {
+                            // Give the stage's stderr reader a moment to catch the last line.
+                            std::thread::sleep(Duration::from_millis(50));
+                            let why = self
+                                .generation
+                                .children
+                                .iter()
+                                .find(|c| c.id == id)
+                                .map_or(why, WarmChild::describe_exit);
+                            return Err(ProcessError::PeerDied(why));
+                        }
+                        lost_workers.push(why.clone());
+                        let wait = self.allow_restart(&why)?;
+                        replacements.push((Instant::now() + wait, id));
+                    }
+                }
+            }
+        })();
+        self.generation.ports = Some(ports);
+        outcome
+    }
+
+    /// Ends the run in every process that has it and waits (up to the stop
+    /// grace) until each answered that its log is complete; a process that
+    /// does not answer is stopped (and replaced before the next run).
+    fn end_run(&mut self) {
+        let end = commands::encode_end();
+        for c in &mut self.generation.children {
+            if c.in_run && !c.reap() && !c.send(&end) {
+                c.in_run = false;
+            }
+        }
+        let until = Instant::now() + self.options.stop_grace;
+        loop {
+            let waiting = self
+                .generation
+                .children
+                .iter_mut()
+                .any(|c| c.in_run && !c.reap());
+            if !waiting {
+                return;
+            }
+            if Instant::now() >= until {
+                break;
+            }
+            self.pump(Duration::from_millis(5));
+        }
+        for c in &mut self.generation.children {
+            if c.in_run && !c.reap() {
+                let _ = c.child.kill();
+                c.exited = c.child.wait().ok();
+                c.in_run = false;
+            }
+        }
+    }
+
+    /// Stops every process (their logs are finished) and removes every
+    /// shared-memory file of the prefix; returns the files that remain.
+    pub fn shutdown(mut self) -> Vec<PathBuf> {
+        self.stop_generation();
+        leftover_files(&self.options.ipc).unwrap_or_default()
+    }
+}
+
+impl Drop for WarmSupervisor {
+    fn drop(&mut self) {
+        if !self.generation.children.is_empty() || self.generation.ports.is_some() {
+            self.stop_generation();
+        }
+    }
+}

@@ -1,0 +1,318 @@
+//! The warm pipeline: stage processes started once that serve many runs.
+//! Every test starts its own pipeline under its own prefix and checks that
+//! shutting it down leaves no shared memory behind.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use pushgrasp_core::{PlanParams, Point};
+use pushgrasp_events::{PlanRequest, RunInfo, ShapeInput, StopReason};
+use pushgrasp_ipc::Prefix;
+use pushgrasp_pipeline::replay::{load_run, verify};
+use pushgrasp_run::{Mode, Run, RunFailure, WarmConfig, WarmPipeline};
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("pushgrasp-warm-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn params(seed: u64, perturbations: usize) -> PlanParams {
+    PlanParams {
+        perturbations,
+        density: 3.0,
+        seed,
+        ..PlanParams::default()
+    }
+}
+
+fn request(shape: &str, params: PlanParams) -> PlanRequest {
+    let file = pushgrasp_shapes::builtin(shape).unwrap();
+    PlanRequest {
+        shape: ShapeInput {
+            name: file.name,
+            units: file.units,
+            vertices: file.vertices,
+            center_of_mass: file.center_of_mass,
+        },
+        image: None,
+        params,
+    }
+}
+
+fn direct(request: &PlanRequest) -> pushgrasp_core::PlanReport {
+    let vertices: Vec<Point> = request
+        .shape
+        .vertices
+        .iter()
+        .map(|&[x, y]| Point::new(x, y))
+        .collect();
+    let com = request.shape.center_of_mass.map(|[x, y]| Point::new(x, y));
+    let model = pushgrasp_core::ObjectModel::build(&vertices, com, request.params.clone()).unwrap();
+    pushgrasp_core::plan(&model)
+}
+
+fn run(run_id: &str, request: PlanRequest, workers: u32) -> Run {
+    let info = RunInfo {
+        run_id: run_id.to_string(),
+        pushgrasp_version: "test".into(),
+        git_commit: "test".into(),
+        command_line: vec!["test".into()],
+        mode: "warm".into(),
+        workers,
+        seed: request.params.seed,
+        params: request.params.clone(),
+        started_unix_ns: 0,
+        batch_size: 4,
+        lease_timeout_ms: 10_000,
+        progress_every: 0,
+    };
+    Run::new(info, request, workers, Mode::InProcess)
+}
+
+fn start(prefix: &str, workers: u32) -> WarmPipeline {
+    let exe = PathBuf::from(env!("CARGO_BIN_EXE_pushgrasp"));
+    let id = format!("t{}-{prefix}", std::process::id() % 100_000);
+    WarmPipeline::start(WarmConfig::new(exe, Prefix::for_run(&id).unwrap(), workers)).unwrap()
+}
+
+fn shut_down(pipeline: WarmPipeline) {
+    let leftovers = pipeline.shutdown().unwrap();
+    assert!(leftovers.is_empty(), "shared memory left: {leftovers:?}");
+}
+
+fn assert_replays(run_dir: &Path) {
+    let recording = load_run(run_dir).unwrap();
+    assert!(
+        recording.absent_stages().is_empty(),
+        "{}: {:?}",
+        run_dir.display(),
+        recording.absent_stages()
+    );
+    let report = verify(&recording).unwrap();
+    assert!(report.is_consistent(), "{}: {report:?}", run_dir.display());
+}
+
+fn kill(pid: u32) {
+    use nix::sys::signal::{Signal, kill};
+    kill(nix::unistd::Pid::from_raw(pid as i32), Signal::SIGKILL).unwrap();
+}
+
+fn pid_of(pipeline: &WarmPipeline, label: &str) -> u32 {
+    pipeline
+        .pids()
+        .into_iter()
+        .find(|(l, _)| l == label)
+        .map(|(_, pid)| pid)
+        .unwrap()
+}
+
+#[test]
+fn many_runs_on_one_warm_pipeline_equal_the_planner_and_replay() {
+    for workers in [1, 2] {
+        let dir = temp_dir(&format!("many-{workers}"));
+        let mut pipeline = start(&format!("many{workers}"), workers);
+        let cases = [
+            ("l_bracket", params(1, 40)),
+            ("t_bracket", params(2, 25)),
+            ("l_bracket", params(3, 33)),
+            ("l_bracket", params(1, 40)),
+        ];
+        for (i, (shape, params)) in cases.into_iter().enumerate() {
+            let request = request(shape, params);
+            let mut one = run(&format!("many-{workers}-{i}"), request.clone(), workers);
+            one.record_dir = Some(dir.clone());
+            let finished = pipeline.execute(&one, |_| {}).unwrap();
+            assert_eq!(finished.result.report, direct(&request), "run {i}");
+            assert_eq!(finished.stop, Some(StopReason::Completed));
+            assert_replays(finished.run_dir.as_deref().unwrap());
+        }
+        let health = pipeline.health();
+        assert_eq!(health.runs, 4);
+        assert_eq!(health.restarts, 0);
+        assert_eq!(health.processes_alive, health.processes_expected);
+        shut_down(pipeline);
+    }
+}
+
+#[test]
+fn a_worker_killed_during_a_run_is_restarted_and_the_result_is_unchanged() {
+    let dir = temp_dir("worker-kill");
+    let mut pipeline = start("wkill", 2);
+    let request = request("l_bracket", params(5, 1500));
+    let victim = pid_of(&pipeline, "worker-0");
+    let mut one = run("worker-kill", request.clone(), 2);
+    one.record_dir = Some(dir.clone());
+    let mut killed = false;
+    let finished = pipeline
+        .execute(&one, |p| {
+            if !killed && p.done > 0 {
+                kill(victim);
+                killed = true;
+            }
+        })
+        .unwrap();
+    assert!(killed, "the run ended before a progress event");
+    assert_eq!(finished.result.report, direct(&request));
+    assert_eq!(
+        finished.lost_workers.len(),
+        1,
+        "{:?}",
+        finished.lost_workers
+    );
+    assert!(pipeline.health().restarts >= 1);
+    // The replacement serves the next run like the others.
+    let next = request_run("after-worker-kill", 2);
+    let finished = pipeline.execute(&next.0, |_| {}).unwrap();
+    assert_eq!(finished.result.report, direct(&next.1));
+    assert_ne!(pid_of(&pipeline, "worker-0"), victim);
+    shut_down(pipeline);
+}
+
+fn request_run(run_id: &str, workers: u32) -> (Run, PlanRequest) {
+    let request = request("l_bracket", params(9, 30));
+    (run(run_id, request.clone(), workers), request)
+}
+
+#[test]
+fn perturb_killed_between_runs_the_next_run_is_served() {
+    let mut pipeline = start("pkill", 2);
+    let (first, request) = request_run("before-perturb-kill", 2);
+    assert_eq!(
+        pipeline.execute(&first, |_| {}).unwrap().result.report,
+        direct(&request)
+    );
+    let victim = pid_of(&pipeline, "perturb");
+    kill(victim);
+    let until = Instant::now() + Duration::from_secs(10);
+    while pipeline.health().processes_alive == pipeline.health().processes_expected {
+        assert!(
+            Instant::now() < until,
+            "the killed perturb stage still counts as alive"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let (second, request) = request_run("after-perturb-kill", 2);
+    let finished = pipeline.execute(&second, |_| {}).unwrap();
+    assert_eq!(finished.result.report, direct(&request));
+    assert_ne!(pid_of(&pipeline, "perturb"), victim);
+    assert!(pipeline.health().restarts >= 1);
+    shut_down(pipeline);
+}
+
+#[test]
+fn perturb_killed_during_a_run_fails_that_run_only() {
+    let mut pipeline = start("pkill-run", 1);
+    let request = request("l_bracket", params(4, 3000));
+    let victim = pid_of(&pipeline, "perturb");
+    let doomed = run("perturb-dies", request, 1);
+    let mut killed = false;
+    let error = pipeline
+        .execute(&doomed, |_| {
+            if !killed {
+                kill(victim);
+                killed = true;
+            }
+        })
+        .unwrap_err();
+    assert!(error.to_string().contains("perturb"), "{error}");
+    let (next, request) = request_run("after-perturb-died", 1);
+    assert_eq!(
+        pipeline.execute(&next, |_| {}).unwrap().result.report,
+        direct(&request)
+    );
+    shut_down(pipeline);
+}
+
+#[test]
+fn a_bad_request_fails_its_run_with_the_planners_message_and_the_pipeline_goes_on() {
+    let mut pipeline = start("bad", 1);
+    let pids = pipeline.pids();
+    let (good, request) = request_run("good-1", 1);
+    assert_eq!(
+        pipeline.execute(&good, |_| {}).unwrap().result.report,
+        direct(&request)
+    );
+    let mut bad_request = request.clone();
+    bad_request.shape.vertices = vec![[0.0, 0.0], [1.0, 0.0]];
+    let expected = pushgrasp_core::ObjectModel::build(
+        &[Point::new(0.0, 0.0), Point::new(1.0, 0.0)],
+        bad_request
+            .shape
+            .center_of_mass
+            .map(|[x, y]| Point::new(x, y)),
+        bad_request.params.clone(),
+    )
+    .unwrap_err()
+    .to_string();
+    let bad = run("bad", bad_request, 1);
+    match pipeline.execute(&bad, |_| {}) {
+        Err(RunFailure::InvalidRequest(why)) => assert!(why.contains(&expected), "{why}"),
+        other => panic!("expected an invalid request, got {other:?}"),
+    }
+    let (good, request) = request_run("good-2", 1);
+    assert_eq!(
+        pipeline.execute(&good, |_| {}).unwrap().result.report,
+        direct(&request)
+    );
+    assert_eq!(pipeline.pids(), pids, "a process was started again");
+    assert_eq!(pipeline.health().restarts, 0);
+    shut_down(pipeline);
+}
+
+#[test]
+fn a_cancelled_run_leaves_the_pipeline_serving() {
+    let mut pipeline = start("cancel", 2);
+    let long = run("cancelled", request("l_bracket", params(6, 20_000)), 2);
+    let cancel = long.cancel.clone();
+    let outcome = pipeline.execute(&long, |_| cancel.store(true, Ordering::Relaxed));
+    assert!(matches!(outcome, Err(RunFailure::Cancelled)), "{outcome:?}");
+    let (good, request) = request_run("after-cancel", 2);
+    assert_eq!(
+        pipeline.execute(&good, |_| {}).unwrap().result.report,
+        direct(&request)
+    );
+    assert_eq!(pipeline.health().restarts, 0);
+    shut_down(pipeline);
+}
+
+/// A run far longer than its deadline ends at the deadline with what was
+/// folded, and the recording replays exactly.
+fn check_deadline_run(finished: &pushgrasp_run::Finished, total: u64) {
+    assert_eq!(finished.stop, Some(StopReason::Deadline));
+    assert!(
+        finished.result.report.perturbations < total,
+        "{} of {total} folded",
+        finished.result.report.perturbations
+    );
+    assert_replays(finished.run_dir.as_deref().unwrap());
+}
+
+#[test]
+fn a_deadline_ends_the_run_with_the_result_so_far_in_process_and_warm() {
+    let dir = temp_dir("deadline");
+    let total = 50_000;
+    let long = request("l_bracket", params(7, total));
+
+    let mut in_process = run("deadline-threads", long.clone(), 2);
+    in_process.record_dir = Some(dir.clone());
+    in_process.deadline = Some(Instant::now() + Duration::from_millis(150));
+    let finished = in_process.execute(|_| {}).unwrap();
+    check_deadline_run(&finished, total as u64);
+
+    let mut pipeline = start("deadline", 2);
+    let mut warm = run("deadline-warm", long, 2);
+    warm.record_dir = Some(dir.clone());
+    warm.deadline = Some(Instant::now() + Duration::from_millis(150));
+    let finished = pipeline.execute(&warm, |_| {}).unwrap();
+    check_deadline_run(&finished, total as u64);
+    // The deadline was this run's: the next one completes.
+    let (good, request) = request_run("after-deadline", 2);
+    let finished = pipeline.execute(&good, |_| {}).unwrap();
+    assert_eq!(finished.result.report, direct(&request));
+    assert_eq!(finished.stop, Some(StopReason::Completed));
+    shut_down(pipeline);
+}
