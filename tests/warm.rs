@@ -142,7 +142,7 @@ fn many_runs_on_one_warm_pipeline_equal_the_planner_and_replay() {
 fn a_worker_killed_during_a_run_is_restarted_and_the_result_is_unchanged() {
     let dir = temp_dir("worker-kill");
     let mut pipeline = start("wkill", 2);
-    let request = request("l_bracket", params(5, 1500));
+    let request = request("l_bracket", params(5, 4000));
     let victim = pid_of(&pipeline, "worker-0");
     let mut one = run("worker-kill", request.clone(), 2);
     one.record_dir = Some(dir.clone());

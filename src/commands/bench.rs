@@ -73,6 +73,12 @@ pub struct BenchArgs {
     #[arg(help_heading = "Bench", long, default_value_t = 0, value_name = "N")]
     pub soak: usize,
 
+    /// Measure warm runs: the median latency of a run on a warm pipeline
+    /// (stage processes kept up between runs) next to a one-shot multi-process
+    /// plan, per part (default: l_bracket) and worker count (--threads).
+    #[arg(help_heading = "Bench", long, conflicts_with_all = ["pipeline", "processes"])]
+    pub warm: bool,
+
     /// Another pushgrasp executable (for example a build of an older commit)
     /// to measure alongside, interleaved, for the ratios.
     #[arg(long, value_name = "EXE")]
@@ -123,6 +129,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     }
     if args.processes {
         return run_processes(args);
+    }
+    if args.warm {
+        return run_warm(args);
     }
     if args.command.is_some() {
         return run_command(args);
@@ -504,6 +513,98 @@ fn run_processes(args: &BenchArgs) -> Result<()> {
         100.0 * (median(recorded) / total - 1.0)
     );
     let _ = std::fs::remove_dir_all(&scratch);
+    Ok(())
+}
+
+/// Warm runs vs one-shot multi-process plans, per part and worker count.
+fn run_warm(args: &BenchArgs) -> Result<()> {
+    use pushgrasp_run::{Mode, ProcessMode, Run, WarmConfig, WarmPipeline};
+    let exe = std::env::current_exe()?;
+    let names = if args.shapes.is_empty() {
+        vec!["l_bracket".to_string()]
+    } else {
+        args.shapes.clone()
+    };
+    // Many more warm runs than one-shot ones: each is short, and the median needs them.
+    let one_shot_runs = args.repeats.max(1);
+    let warm_runs = 20 * one_shot_runs;
+    let mut rows = Vec::new();
+    for name in &names {
+        let shape = crate::args::load_builtin(name)?;
+        let params = args.planner.params_for(&shape);
+        let model = build_model(&shape, params.clone())?;
+        let request = shape.request(params.clone());
+        for &workers in &args.threads {
+            let workers = workers.max(1) as u32;
+            let mut one_shot = Vec::new();
+            let mut results = Vec::new();
+            for i in 0..one_shot_runs {
+                let mode = Mode::Processes(ProcessMode::new(
+                    exe.clone(),
+                    pushgrasp_ipc::Prefix::unique(),
+                    workers,
+                    &model,
+                ));
+                let info = crate::run::run_info(
+                    &format!("bench-{name}-cold-{workers}-{i}"),
+                    &params,
+                    mode.name(),
+                    workers,
+                );
+                let start = Instant::now();
+                let finished = Run::new(info, request.clone(), workers, mode).execute(|_| {})?;
+                one_shot.push(start.elapsed().as_secs_f64());
+                results.push(finished.result.report);
+            }
+            let config = WarmConfig::new(exe.clone(), pushgrasp_ipc::Prefix::unique(), workers);
+            let mut pipeline = WarmPipeline::start(config)?;
+            let mut warm = Vec::new();
+            // One run before the clock starts: the first run maps the services.
+            for i in 0..=warm_runs {
+                let info = crate::run::run_info(
+                    &format!("bench-{name}-warm-{workers}-{i}"),
+                    &params,
+                    "warm",
+                    workers,
+                );
+                let run = Run::new(info, request.clone(), workers, Mode::InProcess);
+                let start = Instant::now();
+                let finished = pipeline.execute(&run, |_| {})?;
+                if i > 0 {
+                    warm.push(start.elapsed().as_secs_f64());
+                }
+                if finished.result.report != results[0] {
+                    anyhow::bail!("a warm run of {name} gave another result than `plan`");
+                }
+            }
+            let leftovers = pipeline.shutdown()?;
+            if !leftovers.is_empty() {
+                eprintln!(
+                    "warning: {} shared-memory files of the warm pipeline remain",
+                    leftovers.len()
+                );
+            }
+            let (cold, hot) = (median(one_shot), median(warm));
+            if !args.json {
+                println!(
+                    "{name:<16} {workers} worker(s): one-shot plan median {:>7.2} ms ({one_shot_runs} runs), \
+                     warm run median {:>6.2} ms ({warm_runs} runs): {:.1}x faster",
+                    1e3 * cold,
+                    1e3 * hot,
+                    cold / hot
+                );
+            }
+            rows.push(serde_json::json!({
+                "shape": name, "workers": workers,
+                "one_shot_median_ms": 1e3 * cold, "warm_median_ms": 1e3 * hot,
+                "one_shot_runs": one_shot_runs, "warm_runs": warm_runs,
+                "speedup": cold / hot,
+            }));
+        }
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&rows)?);
+    }
     Ok(())
 }
 

@@ -113,6 +113,7 @@ fn samples() -> Vec<Event> {
             reason: RequeueReason::WorkerGone,
         }),
         Event::WorkerLost(WorkerLost { worker: 2 }),
+        Event::Deadline(Deadline { after_ms: 250 }),
     ]
 }
 

@@ -550,6 +550,14 @@ impl WarmSupervisor {
         );
         let stage_died = matches!(outcome, Err(ProcessError::PeerDied(_)));
         self.end_run();
+        // A worker that died after the last tick of the run is reported too (it is
+        // replaced before the next run).
+        for c in &mut self.generation.children {
+            let was_running = c.exited.is_none();
+            if matches!(c.kind, StageKind::Worker(_)) && c.reap() && was_running {
+                lost_workers.push(c.describe_exit());
+            }
+        }
         plan.finish()?;
         if stage_died {
             // Started again now, so the next run finds the pipeline whole.
