@@ -157,6 +157,7 @@ fn a_worker_killed_during_a_run_is_restarted_and_the_result_is_unchanged() {
         .unwrap();
     assert!(killed, "the run ended before a progress event");
     assert_eq!(finished.result.report, direct(&request));
+    assert_replays(finished.run_dir.as_deref().unwrap());
     assert_eq!(
         finished.lost_workers.len(),
         1,

@@ -517,24 +517,35 @@ impl WarmSupervisor {
             Event::RunInfo(info.clone()),
             Event::PlanRequest(run.request.clone()),
         ])?;
-        let begin_of = |kind: StageKind| -> Vec<u8> {
+        let begin_of = |kind: StageKind, record_dir: Option<&Path>| -> Vec<u8> {
             let messages: Vec<&[u8]> = opening
                 .iter()
                 .filter(|o| routing::delivers(&o.event, kind.stage(), kind.instance()))
                 .map(|o| o.bytes.as_slice())
                 .collect();
-            commands::encode_begin(&messages, run.record_dir)
+            commands::encode_begin(&messages, record_dir)
         };
-        let begins: Vec<(StageKind, Vec<u8>)> =
-            self.kinds().into_iter().map(|k| (k, begin_of(k))).collect();
+        let begins: Vec<(StageKind, Vec<u8>)> = self
+            .kinds()
+            .into_iter()
+            .map(|k| (k, begin_of(k, run.record_dir)))
+            .collect();
+        // A worker started again during the run does not record it: its predecessor's
+        // log of the run keeps the worker's name (the results it sends are in the
+        // aggregator's log).
+        let replacement_begins: Vec<(StageKind, Vec<u8>)> = self
+            .kinds()
+            .into_iter()
+            .map(|k| (k, begin_of(k, None)))
+            .collect();
         let begin_for = |kind: StageKind| {
-            begins
+            replacement_begins
                 .iter()
                 .find(|(k, _)| *k == kind)
                 .map(|(_, b)| b.as_slice())
         };
         for c in &mut self.generation.children {
-            if let Some(frames) = begin_for(c.kind) {
+            if let Some((_, frames)) = begins.iter().find(|(k, _)| *k == c.kind) {
                 // A process that cannot take it is dead: noticed on the first tick.
                 c.in_run = c.send(frames);
             }
