@@ -76,7 +76,7 @@ pub struct BenchArgs {
     /// Measure warm runs: the median latency of a run on a warm pipeline
     /// (stage processes kept up between runs) next to a one-shot multi-process
     /// plan, per part (default: l_bracket) and worker count (--threads).
-    #[arg(help_heading = "Bench", long, conflicts_with_all = ["pipeline", "processes"])]
+    #[arg(help_heading = "Bench", long, conflicts_with_all = ["pipeline", "processes", "station", "command"])]
     pub warm: bool,
 
     /// Another pushgrasp executable (for example a build of an older commit)
