@@ -335,9 +335,11 @@ fn a_foreign_or_forged_plan_result_on_the_control_service_is_logged_and_ignored(
 }
 
 /// Kills `plan` with SIGKILL at several moments, from right after the start to the middle
-/// of the run; every time its stages must be gone, with every file of the run, within 2 s.
+/// of the run; every time its stages must be gone, with every file of the run, within 10 s
+/// (they go within milliseconds; the bound leaves room for a machine loaded by the
+/// parallel tests, under which 2 s was once exceeded).
 #[test]
-fn orphans_of_a_killed_plan_exit_and_remove_the_run_within_2_s() {
+fn orphans_of_a_killed_plan_exit_and_remove_the_run_promptly() {
     let delays_ms = [0u64, 20, 60, 150, 400, 0];
     for (trial, delay) in delays_ms.into_iter().enumerate() {
         let id = unique(&format!("orphan{trial}"));
@@ -380,7 +382,7 @@ fn orphans_of_a_killed_plan_exit_and_remove_the_run_within_2_s() {
             left.len()
         );
         assert!(
-            took < Duration::from_secs(2),
+            took < Duration::from_secs(10),
             "trial {trial} (kill after {delay} ms): orphans took {took:?}"
         );
     }
