@@ -2,13 +2,31 @@
 # Regenerates the golden recordings in this directory. Run it on purpose, after a
 # change that alters results, and review the diff of `replay --aggregate-only`.
 # CI replays every recording here with `pushgrasp replay --verify`.
+#
+#   recordings/regenerate.sh                       # every recording
+#   recordings/regenerate.sh golden-adaptive-prune # only the ones named
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --quiet
 bin=target/release/pushgrasp
+wanted=("$@")
+want() {
+  [[ ${#wanted[@]} -eq 0 ]] && return 0
+  local w
+  for w in "${wanted[@]}"; do [[ "$w" == "$1" ]] && return 0; done
+  return 1
+}
+record() {
+  local id=$1
+  shift
+  want "$id" || return 0
+  rm -rf "recordings/$id"
+  "$bin" plan "$@" --threads 2 --quiet --record recordings --run-id "$id" > /dev/null
+  du -sh "recordings/$id"
+}
 for shape in l_bracket plug rectangle; do
-  rm -rf "recordings/golden-$shape"
-  "$bin" plan --shape "$shape" -n 20 --seed 7 --threads 2 --quiet \
-    --record recordings --run-id "golden-$shape" > /dev/null
+  record "golden-$shape" --shape "$shape" -n 20 --seed 7
 done
-du -sh recordings/golden-*
+# An adaptive run: pruning decides each round's grasps (Allocation events),
+# the leases carry the subsets, the workers evaluate only those.
+record golden-adaptive-prune --shape t_bracket -n 60 --seed 7 --policy prune:round=5

@@ -304,6 +304,14 @@ pub struct SamplingArgs {
     /// or `confidence:H[:MIN]` (stop when Q*'s 95% interval is within +-H points).
     #[arg(long, default_value = "fixed", value_name = "RULE")]
     pub stop: StopRule,
+
+    /// Allocation policy: which grasps each round of perturbations evaluates,
+    /// `NAME[:KEY=VALUE,...]`: `fixed` (every grasp on every perturbation),
+    /// `prune`, `lucb`, `thompson`, `ucb` or `gittins`, e.g.
+    /// `prune:delta=0.1,round=10` (parameters and guarantees:
+    /// docs/algorithm.md section 11). --stop applies on top of every policy.
+    #[arg(long, default_value = "fixed", value_name = "POLICY")]
+    pub policy: pushgrasp_core::allocation::Policy,
 }
 
 /// The parameters of one evaluation: grasp model and noise model (for `eval`).
@@ -324,6 +332,7 @@ impl ModelArgs {
         perturbations: usize,
         weighting: Weighting,
         stop: StopRule,
+        policy: pushgrasp_core::allocation::Policy,
     ) -> PlanParams {
         let g = &self.grasp;
         let n = &self.noise;
@@ -347,12 +356,18 @@ impl ModelArgs {
             invalid_shapes: n.invalid_shapes,
             require_stable_flush: !g.no_stable_flush,
             stop_rule: stop,
+            policy,
         }
     }
 
     /// The parameters for one evaluation of `shape` (N = 1).
     pub fn params_for(&self, shape: &LoadedShape) -> PlanParams {
-        let params = self.params_with(1, Weighting::Uniform, StopRule::Fixed);
+        let params = self.params_with(
+            1,
+            Weighting::Uniform,
+            StopRule::Fixed,
+            pushgrasp_core::allocation::Policy::Fixed,
+        );
         shape.default_noise(params, &self.noise)
     }
 }
@@ -376,6 +391,7 @@ impl PlannerArgs {
             s.perturbations.unwrap_or(DEFAULT_PERTURBATIONS),
             s.weighting,
             s.stop,
+            s.policy,
         )
     }
 

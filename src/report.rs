@@ -60,6 +60,13 @@ pub struct PlanDocument {
     /// N evaluated (fewer than requested when a stop rule fired).
     pub perturbations: u64,
     pub stopped_early: bool,
+    /// Grasp-perturbation evaluations the run used.
+    pub evaluations: u64,
+    /// Evaluations `fixed` would have used for the requested N (`N |G|`).
+    pub fixed_evaluations: u64,
+    /// Why an adaptive policy ended the run (absent for `fixed`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub allocation: Option<pushgrasp_core::allocation::AllocationSummary>,
     pub best: Option<BestGrasp>,
     pub grasps: Vec<GraspEntry>,
     pub nominal: NominalSummary,
@@ -116,6 +123,8 @@ pub struct EffectiveParams {
     pub invalid_shapes: pushgrasp_core::InvalidShapes,
     pub require_stable_flush: bool,
     pub stop_rule: StopRule,
+    /// The allocation policy in its canonical form (`fixed`, `prune:...`).
+    pub policy: String,
     pub threads: usize,
 }
 
@@ -135,6 +144,8 @@ pub struct GraspEntry {
     pub q: f64,
     pub ci95: (f64, f64),
     pub successes: u64,
+    /// Perturbations that evaluated this grasp (N for `fixed`).
+    pub evaluations: u64,
     pub nominal_force_closure: bool,
     pub main_failure: Option<pushgrasp_core::Verdict>,
 }
@@ -183,11 +194,18 @@ impl PlanDocument {
                 q: q.q,
                 ci95: q.ci95,
                 successes: q.successes,
+                evaluations: q.evaluations,
                 nominal_force_closure: nominal_fc.contains(&c.index),
                 main_failure: report.main_failure(c.index),
             })
             .collect();
-        let evaluations = report.perturbations as f64 * model.candidates.len() as f64;
+        let evaluations = report
+            .allocation
+            .as_ref()
+            .map_or(report.perturbations * model.candidates.len() as u64, |a| {
+                a.evaluations
+            });
+        let fixed_evaluations = p.perturbations as u64 * model.candidates.len() as u64;
         PlanDocument {
             shape: ShapeSummary {
                 name: shape.file.name.clone(),
@@ -222,6 +240,7 @@ impl PlanDocument {
                 invalid_shapes: p.invalid_shapes,
                 require_stable_flush: p.require_stable_flush,
                 stop_rule: p.stop_rule,
+                policy: p.policy.to_string(),
                 threads,
             },
             candidates: model.candidates.len(),
@@ -229,6 +248,9 @@ impl PlanDocument {
             occluded: model.candidates.occluded(),
             perturbations: report.perturbations,
             stopped_early: report.stopped_early,
+            evaluations,
+            fixed_evaluations,
+            allocation: report.allocation.clone(),
             best: report.best.map(|index| BestGrasp {
                 index,
                 q: report.q_star,
@@ -250,7 +272,7 @@ impl PlanDocument {
             warnings: Vec::new(),
             elapsed_s,
             evaluations_per_second: if elapsed_s > 0.0 {
-                evaluations / elapsed_s
+                evaluations as f64 / elapsed_s
             } else {
                 0.0
             },
@@ -342,6 +364,18 @@ impl PlanDocument {
             },
             self.convergence.best_stable_from
         );
+        if let Some(a) = &self.allocation {
+            let _ = writeln!(
+                out,
+                "policy {}: {} evaluations ({:.1}% of fixed's {}) in {} rounds, ended by {:?}",
+                a.policy,
+                a.evaluations,
+                100.0 * a.evaluations as f64 / a.fixed_evaluations.max(1) as f64,
+                a.fixed_evaluations,
+                a.rounds,
+                a.stop
+            );
+        }
         let ps = &self.perturbed_shapes;
         if ps.redrawn > 0 {
             let _ = writeln!(

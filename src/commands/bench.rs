@@ -89,9 +89,32 @@ pub struct BenchArgs {
     #[arg(long, value_name = "ARGS", conflicts_with_all = ["pipeline", "processes"])]
     pub command: Option<String>,
 
+    /// Measure a live adaptive `plan` (the `--policy` given) against `fixed`
+    /// with the same N, in this mode (`in-process` or `processes`): median
+    /// wall time of each, their ratio, whether g* agrees, per part and seed,
+    /// and the adaptive run's speed-up between the first and last `--threads`.
+    #[arg(help_heading = "Bench", long, value_name = "MODE", conflicts_with_all = ["pipeline", "processes", "command", "station"])]
+    pub adaptive: Option<AdaptiveMode>,
+
+    /// With `--adaptive`: the part seeds (`--seed` of each case).
+    #[arg(
+        help_heading = "Bench",
+        long,
+        value_delimiter = ',',
+        default_value = "1,2,3,4,5"
+    )]
+    pub seeds: Vec<u64>,
+
     /// With `--command`: stop a run after this many seconds (it then counts as at least that).
     #[arg(long, value_name = "S", default_value_t = 600.0)]
     pub timeout: f64,
+}
+
+/// Where `bench --adaptive` runs the stages.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum AdaptiveMode {
+    InProcess,
+    Processes,
 }
 
 #[derive(Debug, serde::Serialize)]
@@ -144,6 +167,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             workers,
             args.json,
         );
+    }
+    if let Some(mode) = args.adaptive {
+        return run_adaptive(args, mode);
     }
     let names: Vec<String> = if args.shapes.is_empty() {
         pushgrasp_shapes::builtin_names()
@@ -604,6 +630,180 @@ fn run_warm(args: &BenchArgs) -> Result<()> {
     }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&rows)?);
+    }
+    Ok(())
+}
+
+/// One case of `bench --adaptive`: a part, a seed and a worker count.
+#[derive(Debug, serde::Serialize)]
+struct AdaptiveCase {
+    shape: String,
+    seed: u64,
+    workers: usize,
+    candidates: usize,
+    fixed_s: f64,
+    adaptive_s: f64,
+    /// `fixed_s / adaptive_s`.
+    speedup: f64,
+    fixed_best: Option<usize>,
+    adaptive_best: Option<usize>,
+    same_best: bool,
+    evaluations: u64,
+    fixed_evaluations: u64,
+}
+
+/// Live adaptive runs against fixed ones with the same N, interleaved.
+fn run_adaptive(args: &BenchArgs, mode: AdaptiveMode) -> Result<()> {
+    use pushgrasp_core::allocation::Policy;
+    use pushgrasp_run::{Mode, ProcessMode, Run};
+    let exe = std::env::current_exe()?;
+    let base = args.planner.params();
+    anyhow::ensure!(
+        !base.policy.is_fixed(),
+        "bench --adaptive compares a --policy other than fixed with fixed"
+    );
+    let mut cases = Vec::new();
+    for &workers in &args.threads {
+        let workers = workers.max(1);
+        for name in builtin_names(args) {
+            let shape = crate::args::load_builtin(&name)?;
+            for &seed in &args.seeds {
+                let adaptive = pushgrasp_core::PlanParams {
+                    seed,
+                    ..base.clone()
+                };
+                let fixed = pushgrasp_core::PlanParams {
+                    policy: Policy::Fixed,
+                    ..adaptive.clone()
+                };
+                let model = build_model(&shape, fixed.clone())?;
+                let time = |params: &pushgrasp_core::PlanParams,
+                            i: usize|
+                 -> Result<(f64, pushgrasp_core::PlanReport)> {
+                    let request = shape.request(params.clone());
+                    let mode = match mode {
+                        AdaptiveMode::InProcess => Mode::InProcess,
+                        AdaptiveMode::Processes => Mode::Processes(ProcessMode::new(
+                            exe.clone(),
+                            pushgrasp_ipc::Prefix::unique(),
+                            workers as u32,
+                            &model,
+                        )),
+                    };
+                    let info = crate::run::run_info(
+                        &format!("bench-adaptive-{name}-{seed}-{i}"),
+                        params,
+                        mode.name(),
+                        workers as u32,
+                    );
+                    let start = Instant::now();
+                    let out = Run::new(info, request, workers as u32, mode).execute(|_| {})?;
+                    Ok((start.elapsed().as_secs_f64(), out.result.report))
+                };
+                let (mut fixed_times, mut adaptive_times) = (Vec::new(), Vec::new());
+                let (mut fixed_report, mut adaptive_report) = (None, None);
+                // Interleaved, so that machine noise hits both alike.
+                for i in 0..args.repeats.max(1) {
+                    let (t, r) = time(&fixed, i)?;
+                    fixed_times.push(t);
+                    fixed_report = Some(r);
+                    let (t, r) = time(&adaptive, i)?;
+                    adaptive_times.push(t);
+                    adaptive_report = Some(r);
+                }
+                let (Some(f), Some(a)) = (fixed_report, adaptive_report) else {
+                    continue;
+                };
+                let (fixed_s, adaptive_s) = (median(fixed_times), median(adaptive_times));
+                let case = AdaptiveCase {
+                    shape: name.clone(),
+                    seed,
+                    workers,
+                    candidates: model.candidates.len(),
+                    fixed_s,
+                    adaptive_s,
+                    speedup: fixed_s / adaptive_s,
+                    fixed_best: f.best,
+                    adaptive_best: a.best,
+                    same_best: f.best == a.best,
+                    evaluations: a.allocation.as_ref().map_or(0, |s| s.evaluations),
+                    fixed_evaluations: f.perturbations * model.candidates.len() as u64,
+                };
+                if !args.json {
+                    println!(
+                        "{:<16} seed {:>2}  {} worker(s)  |G| {:>5}  fixed {:>8.4} s  adaptive {:>8.4} s  {:>5.2}x  evaluations {:>5.1}%  g* {}",
+                        case.shape,
+                        case.seed,
+                        case.workers,
+                        case.candidates,
+                        case.fixed_s,
+                        case.adaptive_s,
+                        case.speedup,
+                        100.0 * case.evaluations as f64 / case.fixed_evaluations.max(1) as f64,
+                        if case.same_best { "same" } else { "differs" }
+                    );
+                }
+                cases.push(case);
+            }
+        }
+    }
+    let summary: Vec<serde_json::Value> = args
+        .threads
+        .iter()
+        .map(|&w| {
+            let mine: Vec<&AdaptiveCase> = cases.iter().filter(|c| c.workers == w.max(1)).collect();
+            let speedups: Vec<f64> = mine.iter().map(|c| c.speedup).collect();
+            let fixed_total: f64 = mine.iter().map(|c| c.fixed_s).sum();
+            let adaptive_total: f64 = mine.iter().map(|c| c.adaptive_s).sum();
+            serde_json::json!({
+                "workers": w.max(1),
+                "cases": mine.len(),
+                "median_speedup": if speedups.is_empty() { f64::NAN } else { median(speedups) },
+                "total_speedup": fixed_total / adaptive_total,
+                "same_best": mine.iter().filter(|c| c.same_best).count() as f64 / mine.len().max(1) as f64,
+                "fixed_total_s": fixed_total,
+                "adaptive_total_s": adaptive_total,
+            })
+        })
+        .collect();
+    let scaling = match (summary.first(), summary.last()) {
+        (Some(a), Some(b)) if summary.len() > 1 => Some(
+            a["adaptive_total_s"].as_f64().unwrap_or(f64::NAN)
+                / b["adaptive_total_s"].as_f64().unwrap_or(f64::NAN),
+        ),
+        _ => None,
+    };
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::json!({
+                "policy": base.policy.to_string(), "cases": cases, "summary": summary,
+                "adaptive_scaling": scaling, "load_average": load_average(),
+            }))?
+        );
+    } else {
+        println!();
+        for s in &summary {
+            println!(
+                "{} worker(s), {} cases: adaptive median {:.2}x faster than fixed (sum of medians {:.2}x), same g* in {:.1}%",
+                s["workers"],
+                s["cases"],
+                s["median_speedup"].as_f64().unwrap_or(f64::NAN),
+                s["total_speedup"].as_f64().unwrap_or(f64::NAN),
+                100.0 * s["same_best"].as_f64().unwrap_or(f64::NAN)
+            );
+        }
+        if let Some(r) = scaling {
+            println!(
+                "adaptive runs: {} worker(s) {:.2}x faster than {} (sum of medians)",
+                args.threads.last().copied().unwrap_or(1),
+                r,
+                args.threads[0]
+            );
+        }
+        if let Some(load) = load_average() {
+            println!("load average at the end: {load}");
+        }
     }
     Ok(())
 }

@@ -150,6 +150,11 @@ pub struct PlanParams {
     pub require_stable_flush: bool,
     /// Early stopping.
     pub stop_rule: StopRule,
+    /// Which grasps each round of perturbations evaluates (`docs/algorithm.md`
+    /// section 11). Absent in the serialised form when `fixed`, so that fixed
+    /// runs are encoded exactly as before the field existed.
+    #[serde(default, skip_serializing_if = "crate::allocation::Policy::is_fixed")]
+    pub policy: crate::allocation::Policy,
 }
 
 impl Default for PlanParams {
@@ -170,6 +175,7 @@ impl Default for PlanParams {
             invalid_shapes: InvalidShapes::Resample,
             require_stable_flush: true,
             stop_rule: StopRule::Fixed,
+            policy: crate::allocation::Policy::Fixed,
         }
     }
 }
@@ -271,7 +277,20 @@ impl PlanParams {
             name: "stop rule (--stop)",
             value: format!("{:?}", self.stop_rule),
             expected,
-        })
+        })?;
+        self.policy.validate().map_err(|expected| ParamError {
+            name: "allocation policy (--policy)",
+            value: self.policy.to_string(),
+            expected,
+        })?;
+        // Density weights compare grasps on the same perturbations; an
+        // adaptive policy gives each grasp its own.
+        check(
+            self.policy.is_fixed() || self.weighting == Weighting::Uniform,
+            "weighting (--weighting) with an adaptive --policy",
+            format!("{:?}", self.weighting),
+            "uniform (density weighting needs every grasp on every perturbation)",
+        )
     }
 
     /// The approach angles in radians.

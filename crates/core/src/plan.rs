@@ -200,6 +200,10 @@ pub struct PlanReport {
     pub shapes: ShapeCounts,
     /// For each candidate, how often each verdict occurred (indexed by verdict code).
     pub verdict_counts: Vec<[u32; Verdict::ALL.len()]>,
+    /// What an adaptive policy evaluated (absent for `fixed`, whose grasps
+    /// all saw every perturbation).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub allocation: Option<crate::allocation::AllocationSummary>,
 }
 
 impl PlanReport {
@@ -308,28 +312,7 @@ impl Aggregator {
             let (b, q) = self.quality.best();
             (Some(b), q)
         };
-        let force_closure: Vec<usize> = nominal
-            .iter()
-            .enumerate()
-            .filter(|(_, o)| o.verdict.is_success())
-            .map(|(i, _)| i)
-            .collect();
-        let also_best = force_closure
-            .iter()
-            .filter(|&&i| grasps[i].q == q_star)
-            .count();
-        let mean_q = force_closure.iter().map(|&i| grasps[i].q).sum::<f64>()
-            / force_closure.len().max(1) as f64;
-        let nominal = NominalComparison {
-            fraction_best: if force_closure.is_empty() {
-                0.0
-            } else {
-                also_best as f64 / force_closure.len() as f64
-            },
-            mean_q_relative: (!force_closure.is_empty() && q_star > 0.0).then(|| mean_q / q_star),
-            also_best,
-            force_closure,
-        };
+        let nominal = nominal_comparison(nominal, &grasps, q_star);
         PlanReport {
             perturbations: self.quality.evaluations(),
             stopped_early: self.stopped,
@@ -340,7 +323,39 @@ impl Aggregator {
             nominal,
             shapes: self.shapes,
             verdict_counts: self.verdict_counts,
+            allocation: None,
         }
+    }
+}
+
+/// The section V-B comparison of the grasps that reach force closure on the
+/// nominal shape (`nominal`) with the qualities under uncertainty.
+pub(crate) fn nominal_comparison(
+    nominal: &[Outcome],
+    grasps: &[GraspQuality],
+    q_star: f64,
+) -> NominalComparison {
+    let force_closure: Vec<usize> = nominal
+        .iter()
+        .enumerate()
+        .filter(|(_, o)| o.verdict.is_success())
+        .map(|(i, _)| i)
+        .collect();
+    let also_best = force_closure
+        .iter()
+        .filter(|&&i| grasps[i].q == q_star)
+        .count();
+    let mean_q =
+        force_closure.iter().map(|&i| grasps[i].q).sum::<f64>() / force_closure.len().max(1) as f64;
+    NominalComparison {
+        fraction_best: if force_closure.is_empty() {
+            0.0
+        } else {
+            also_best as f64 / force_closure.len() as f64
+        },
+        mean_q_relative: (!force_closure.is_empty() && q_star > 0.0).then(|| mean_q / q_star),
+        also_best,
+        force_closure,
     }
 }
 
@@ -355,6 +370,9 @@ impl Aggregator {
 /// assert!(report.q_star > 50.0); // a rectangle is easy to grasp
 /// ```
 pub fn plan(model: &ObjectModel) -> PlanReport {
+    if !model.params.policy.is_fixed() {
+        return plan_adaptive(model);
+    }
     // The nominal evaluation runs beside the perturbations rather than after
     // them, so that it does not leave a core idle at the end.
     let (nominal, aggregator) = rayon::join(
@@ -382,4 +400,41 @@ pub fn plan(model: &ObjectModel) -> PlanReport {
         },
     );
     aggregator.finish(&nominal)
+}
+
+/// [`plan`] under an adaptive policy: each round's subset is evaluated in
+/// parallel, then folded in `k` order before the next round is decided.
+fn plan_adaptive(model: &ObjectModel) -> PlanReport {
+    use crate::allocation::{AdaptiveAggregator, GraspSubset};
+    let (nominal, fold) = rayon::join(
+        || model.evaluate_nominal(),
+        || {
+            // The policy was validated with the parameters.
+            let mut fold = AdaptiveAggregator::new(model).ok()?;
+            while let Some(allocation) = fold.allocation().cloned() {
+                let subset = allocation
+                    .grasps
+                    .as_ref()
+                    .map(|g| GraspSubset::new(model, g));
+                let start = fold.next_k();
+                let evaluations: Vec<ShapeEvaluation> = (start..allocation.k_end)
+                    .into_par_iter()
+                    .map_init(Scratch::default, |scratch, k| match &subset {
+                        None => model.evaluate_k(k, scratch),
+                        Some(s) => s.evaluate(model, &model.perturbation(k), scratch),
+                    })
+                    .collect();
+                for evaluation in &evaluations {
+                    if fold.is_done() || fold.add(evaluation).is_err() {
+                        break;
+                    }
+                }
+            }
+            Some(fold)
+        },
+    );
+    match fold {
+        Some(fold) => fold.finish(&nominal),
+        None => Aggregator::new(model).finish(&nominal),
+    }
 }

@@ -430,6 +430,24 @@ pub struct WorkerLost {
     pub worker: u32,
 }
 
+/// An allocation policy's decision, made by the aggregate stage when its
+/// `k`-order fold reaches `k_start`: perturbations `k_start..k_end` evaluate
+/// exactly `grasps`. Only adaptive runs have them; a `fixed` run evaluates
+/// every grasp on every perturbation and decides nothing.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Allocation {
+    pub model_id: String,
+    /// Round number, from 0.
+    pub round: u64,
+    /// First perturbation of the round.
+    pub k_start: u64,
+    /// One past the last perturbation of the round.
+    pub k_end: u64,
+    /// Candidate indices to evaluate, ascending; `None` means all.
+    pub grasps: Option<Vec<u32>>,
+}
+
 macro_rules! events {
     ($($variant:ident => $name:literal),* $(,)?) => {
         /// Any event body.
@@ -489,6 +507,7 @@ events!(
     LeaseRequeued => "pushgrasp.LeaseRequeued",
     WorkerLost => "pushgrasp.WorkerLost",
     Deadline => "pushgrasp.Deadline",
+    Allocation => "pushgrasp.Allocation",
 );
 
 /// The message layout, for schema generation.

@@ -317,4 +317,5 @@ embedded!(
     "pushgrasp.LeaseRequeued",
     "pushgrasp.WorkerLost",
     "pushgrasp.Deadline",
+    "pushgrasp.Allocation",
 );

@@ -114,6 +114,13 @@ fn samples() -> Vec<Event> {
         }),
         Event::WorkerLost(WorkerLost { worker: 2 }),
         Event::Deadline(Deadline { after_ms: 250 }),
+        Event::Allocation(Allocation {
+            model_id: "m1".into(),
+            round: 3,
+            k_start: 15,
+            k_end: 20,
+            grasps: Some(vec![1, 4, 9]),
+        }),
     ]
 }
 

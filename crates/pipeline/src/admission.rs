@@ -18,7 +18,7 @@ pub fn senders_of(event: &Event) -> &'static [Stage] {
         | Event::LeaseRequeued(_)
         | Event::Tick(_)
         | Event::WorkerLost(_) => &[Stage::Perturb],
-        Event::Progress(_) | Event::PlanResult(_) => &[Stage::Aggregate],
+        Event::Progress(_) | Event::PlanResult(_) | Event::Allocation(_) => &[Stage::Aggregate],
         // The aggregator decides to stop; the plan process cancels.
         Event::Stop(_) => &[Stage::Aggregate, Stage::Plan],
     }

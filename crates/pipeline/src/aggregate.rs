@@ -1,13 +1,19 @@
 //! The aggregate stage: evaluation results in, in any order and possibly
 //! repeated; folded in `k` order into progress, a stop decision and the plan
-//! result.
+//! result. Under an adaptive allocation policy it is also where the policy
+//! runs: each round's grasp subset is decided when the fold reaches the
+//! round's first perturbation and sent to the perturb stage as an
+//! [`Allocation`](pushgrasp_events::Allocation) event.
 
 use std::collections::BTreeMap;
 use std::time::Instant;
 
+use pushgrasp_core::allocation::AdaptiveAggregator;
 use pushgrasp_core::plan::Aggregator;
-use pushgrasp_core::{Outcome, ShapeEvaluation};
-use pushgrasp_events::{EvalResult, Event, Message, PlanResult, Progress, Stage, Stop, StopReason};
+use pushgrasp_core::{Outcome, PlanReport, ShapeEvaluation};
+use pushgrasp_events::{
+    Allocation, EvalResult, Event, Message, PlanResult, Progress, Stage, Stop, StopReason,
+};
 
 use crate::machine::{StageError, StageMachine};
 
@@ -22,10 +28,59 @@ pub struct AggregateStage {
     deadline_passed: bool,
 }
 
+/// The fold of a `fixed` run (every grasp on every perturbation, exactly as
+/// before policies existed) or of an adaptive one.
+#[derive(Debug)]
+#[allow(clippy::large_enum_variant)] // one per stage, never moved in a loop
+enum Fold {
+    Fixed(Aggregator),
+    Adaptive(AdaptiveAggregator),
+}
+
+impl Fold {
+    fn next_k(&self) -> u64 {
+        match self {
+            Fold::Fixed(f) => f.next_k(),
+            Fold::Adaptive(f) => f.next_k(),
+        }
+    }
+
+    fn is_done(&self) -> bool {
+        match self {
+            Fold::Fixed(f) => f.is_done(),
+            Fold::Adaptive(f) => f.is_done(),
+        }
+    }
+
+    fn best(&self) -> (usize, f64) {
+        match self {
+            Fold::Fixed(f) => f.quality().best(),
+            Fold::Adaptive(f) => {
+                let (best, q) = f.best();
+                (best.unwrap_or(0), q)
+            }
+        }
+    }
+
+    fn stopped_early(&self) -> bool {
+        match self {
+            Fold::Fixed(f) => f.stopped_early(),
+            Fold::Adaptive(f) => f.next_k() < f.limit(),
+        }
+    }
+
+    fn finish(&self, nominal: &[Outcome]) -> PlanReport {
+        match self {
+            Fold::Fixed(f) => f.clone().finish(nominal),
+            Fold::Adaptive(f) => f.clone().finish(nominal),
+        }
+    }
+}
+
 #[derive(Debug)]
 struct State {
     model_id: String,
-    fold: Aggregator,
+    fold: Fold,
     nominal: Vec<Outcome>,
     grasps: usize,
     total: u64,
@@ -60,7 +115,9 @@ impl AggregateStage {
         {
             return Ok(Vec::new());
         }
-        if result.grasps.is_some() || result.verdicts.len() != state.grasps {
+        if matches!(state.fold, Fold::Fixed(_))
+            && (result.grasps.is_some() || result.verdicts.len() != state.grasps)
+        {
             return Err(StageError::BadResult {
                 stage: "aggregate",
                 detail: format!(
@@ -78,13 +135,42 @@ impl AggregateStage {
                 stage: "aggregate",
                 detail: format!("k={} has an unknown verdict code", next.k),
             })?;
-            state.fold.add(&ShapeEvaluation {
+            let evaluation = ShapeEvaluation {
                 k: next.k,
                 validity: next.validity,
                 log_density: next.log_density,
                 redraws: next.redraws,
                 outcomes,
-            });
+            };
+            match &mut state.fold {
+                Fold::Fixed(fold) => {
+                    fold.add(&evaluation);
+                }
+                Fold::Adaptive(fold) => {
+                    let allocated = fold.allocation().map(|a| a.grasps.clone());
+                    if allocated.as_ref() != Some(&next.grasps) {
+                        return Err(StageError::BadResult {
+                            stage: "aggregate",
+                            detail: format!(
+                                "k={} was evaluated on other grasps than its round allocated",
+                                next.k
+                            ),
+                        });
+                    }
+                    fold.add(&evaluation).map_err(|e| StageError::BadResult {
+                        stage: "aggregate",
+                        detail: e.to_string(),
+                    })?;
+                    // At a round's end the policy decides the next one (or to stop).
+                    let decided = fold.allocations().len();
+                    let next = fold.allocation().cloned();
+                    if let Some(a) = next
+                        && fold.allocations().len() > decided
+                    {
+                        out.push(allocation_event(&state.model_id, &a));
+                    }
+                }
+            }
             if state.fold.is_done() {
                 break;
             }
@@ -97,15 +183,19 @@ impl AggregateStage {
         };
         if state.fold.is_done() || done >= state.last_progress + every {
             state.last_progress = done;
-            let (best, q_star) = state.fold.quality().best();
+            let (best, q_star) = state.fold.best();
             let elapsed = state.started.elapsed().as_secs_f64();
+            let evaluations = match &state.fold {
+                Fold::Fixed(_) => done * state.grasps as u64,
+                Fold::Adaptive(f) => f.evaluations(),
+            };
             out.push(Event::Progress(Progress {
                 done,
                 total: state.total,
                 best: (state.grasps > 0).then_some(best as u64),
                 q_star,
                 evaluations_per_second: if elapsed > 0.0 {
-                    (done * state.grasps as u64) as f64 / elapsed
+                    evaluations as f64 / elapsed
                 } else {
                     0.0
                 },
@@ -113,21 +203,7 @@ impl AggregateStage {
         }
         if state.fold.is_done() {
             self.finished = true;
-            let reason = if state.fold.stopped_early() {
-                StopReason::RuleFired
-            } else {
-                StopReason::Completed
-            };
-            out.push(Event::Stop(Stop {
-                reason,
-                perturbations: done,
-            }));
-            let report = state.fold.clone().finish(&state.nominal);
-            out.push(Event::PlanResult(PlanResult {
-                model_id: state.model_id.clone(),
-                report,
-            }));
-            state.pending.clear();
+            out.extend(state.conclude());
         }
         Ok(out)
     }
@@ -154,10 +230,44 @@ impl AggregateStage {
             }),
             Event::PlanResult(PlanResult {
                 model_id: state.model_id.clone(),
-                report: state.fold.clone().finish(&state.nominal),
+                report: state.fold.finish(&state.nominal),
             }),
         ]
     }
+}
+
+impl State {
+    /// The stop and the result, once the fold is done.
+    fn conclude(&mut self) -> Vec<Event> {
+        let reason = if self.fold.stopped_early() {
+            StopReason::RuleFired
+        } else {
+            StopReason::Completed
+        };
+        let report = self.fold.finish(&self.nominal);
+        self.pending.clear();
+        vec![
+            Event::Stop(Stop {
+                reason,
+                perturbations: self.fold.next_k(),
+            }),
+            Event::PlanResult(PlanResult {
+                model_id: self.model_id.clone(),
+                report,
+            }),
+        ]
+    }
+}
+
+/// The event for a policy's decision.
+fn allocation_event(model_id: &str, a: &pushgrasp_core::allocation::Allocation) -> Event {
+    Event::Allocation(Allocation {
+        model_id: model_id.to_string(),
+        round: a.round,
+        k_start: a.k_start,
+        k_end: a.k_end,
+        grasps: a.grasps.clone(),
+    })
 }
 
 impl StageMachine for AggregateStage {
@@ -180,21 +290,41 @@ impl StageMachine for AggregateStage {
                 let model = m
                     .to_model()
                     .map_err(|e| StageError::InvalidModel(e.to_string()))?;
-                self.state = Some(State {
+                let fold = if model.params.policy.is_fixed() {
+                    Fold::Fixed(Aggregator::new(&model))
+                } else {
+                    Fold::Adaptive(
+                        AdaptiveAggregator::new(&model)
+                            .map_err(|e| StageError::InvalidModel(e.to_string()))?,
+                    )
+                };
+                let mut state = State {
                     model_id: m.model_id.clone(),
-                    fold: Aggregator::new(&model),
+                    fold,
                     nominal: model.evaluate_nominal(),
                     grasps: model.candidates.len(),
                     total: model.params.perturbations as u64,
                     pending: BTreeMap::new(),
                     started: Instant::now(),
                     last_progress: 0,
-                });
+                };
                 self.finished = false;
-                if self.deadline_passed {
+                // An adaptive run's first decision, or (no candidates) its end.
+                let mut out = Vec::new();
+                if let Fold::Adaptive(fold) = &mut state.fold {
+                    match fold.allocation() {
+                        Some(a) => out.push(allocation_event(&state.model_id, a)),
+                        None => {
+                            self.finished = true;
+                            out = state.conclude();
+                        }
+                    }
+                }
+                self.state = Some(state);
+                if self.deadline_passed && !self.finished {
                     return Ok(self.conclude_at_deadline());
                 }
-                Ok(Vec::new())
+                Ok(out)
             }
             Event::Deadline(_) => Ok(self.conclude_at_deadline()),
             Event::EvalResult(result) => self.fold(result),

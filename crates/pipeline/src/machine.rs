@@ -97,6 +97,7 @@ pub fn idempotency_key(event: &Event, sequence: u64) -> String {
         Event::Stop(s) => format!("stop={}", s.perturbations),
         Event::PlanResult(r) => format!("result={}", r.model_id),
         Event::LeaseRequeued(l) => format!("requeue={}/worker={}", l.lease, l.worker),
+        Event::Allocation(a) => format!("round={}", a.round),
         _ => format!("seq={sequence}"),
     }
 }

@@ -8,12 +8,17 @@
 //! progress shows it folded: a worker that dies right after publishing may
 //! take its unread results with it, and its finished leases are issued again. Requests that cannot be served yet are parked and answered when
 //! work reappears or the run ends, so nothing polls.
+//!
+//! Under an adaptive allocation policy the perturb stage issues only what
+//! the aggregator's latest [`Allocation`] covers: leases never cross a
+//! round's end, each carries the round's grasp subset, and requests wait
+//! (parked) for the next decision.
 
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
 use pushgrasp_events::{
-    Event, LeaseRequeued, Message, PerturbationBatch, RequeueReason, Stage, Stop, WorkIdle,
-    WorkRequest,
+    Allocation, Event, LeaseRequeued, Message, PerturbationBatch, RequeueReason, Stage, Stop,
+    WorkIdle, WorkRequest,
 };
 
 use crate::machine::{StageError, StageMachine};
@@ -25,6 +30,9 @@ pub struct PerturbConfig {
     pub batch_size: u64,
     /// A lease held longer than this (by the `Tick` clock) is issued again.
     pub lease_timeout_ms: u64,
+    /// Workers of the run: an adaptive round is split into about this many
+    /// leases, so every worker has a share of it.
+    pub workers: u32,
 }
 
 impl PerturbConfig {
@@ -33,6 +41,7 @@ impl PerturbConfig {
         PerturbConfig {
             batch_size: info.batch_size.max(1),
             lease_timeout_ms: info.lease_timeout_ms,
+            workers: info.workers.max(1),
         }
     }
 }
@@ -42,6 +51,7 @@ impl Default for PerturbConfig {
         PerturbConfig {
             batch_size: 4,
             lease_timeout_ms: 10_000,
+            workers: 1,
         }
     }
 }
@@ -53,6 +63,25 @@ struct Lease {
     attempt: u32,
     worker: u32,
     issued_ms: u64,
+    grasps: Option<Vec<u32>>,
+}
+
+/// A range of perturbations to issue (again), with its attempt and grasps.
+#[derive(Debug, Clone)]
+struct Pending {
+    k_start: u64,
+    k_end: u64,
+    attempt: u32,
+    grasps: Option<Vec<u32>>,
+}
+
+/// What an adaptive run may issue now: the latest decision's round.
+#[derive(Debug, Clone)]
+struct Round {
+    k_end: u64,
+    grasps: Option<Vec<u32>>,
+    /// Perturbations per lease in this round.
+    lease_size: u64,
 }
 
 /// The perturb stage's state machine.
@@ -70,7 +99,11 @@ pub struct PerturbStage {
     reported: BTreeMap<u64, Lease>,
     /// The aggregator's folded prefix (from its progress events).
     folded: u64,
-    requeued: VecDeque<(u64, u64, u32)>,
+    requeued: VecDeque<Pending>,
+    /// Whether the run's policy is adaptive: then nothing is issued beyond
+    /// `round`, the latest [`Allocation`].
+    adaptive: bool,
+    round: Option<Round>,
     parked: BTreeSet<u32>,
     next_lease: u64,
     now_ms: u64,
@@ -88,6 +121,8 @@ impl PerturbStage {
             reported: BTreeMap::new(),
             folded: 0,
             requeued: VecDeque::new(),
+            adaptive: false,
+            round: None,
             parked: BTreeSet::new(),
             next_lease: 0,
             now_ms: 0,
@@ -109,18 +144,47 @@ impl PerturbStage {
         self.stopped || (self.next_k >= self.limit && self.requeued.is_empty())
     }
 
+    /// One past the last perturbation that may be issued now.
+    fn issuable_end(&self) -> u64 {
+        match (&self.round, self.adaptive) {
+            (_, false) => self.limit,
+            (Some(r), true) => r.k_end.min(self.limit),
+            (None, true) => 0,
+        }
+    }
+
+    /// Whether a new (not requeued) lease can be issued now.
+    fn has_fresh_work(&self) -> bool {
+        !self.stopped && self.next_k < self.issuable_end()
+    }
+
     /// A new lease for `worker`, if there is work left.
     fn issue(&mut self, worker: u32) -> Option<Event> {
         let (model_id, model) = self.model.as_ref()?;
-        let (k_start, k_end, attempt) = if let Some(r) = self.requeued.pop_front() {
+        let pending = if let Some(r) = self.requeued.pop_front() {
             r
-        } else if !self.stopped && self.next_k < self.limit {
+        } else if self.has_fresh_work() {
             let start = self.next_k;
-            self.next_k = (start + self.config.batch_size).min(self.limit);
-            (start, self.next_k, 0)
+            let (size, grasps) = match &self.round {
+                Some(r) if self.adaptive => (r.lease_size, r.grasps.clone()),
+                _ => (self.config.batch_size, None),
+            };
+            self.next_k = (start + size).min(self.issuable_end());
+            Pending {
+                k_start: start,
+                k_end: self.next_k,
+                attempt: 0,
+                grasps,
+            }
         } else {
             return None;
         };
+        let Pending {
+            k_start,
+            k_end,
+            attempt,
+            grasps,
+        } = pending;
         let lease = self.next_lease;
         self.next_lease += 1;
         self.outstanding.insert(
@@ -131,6 +195,7 @@ impl PerturbStage {
                 attempt,
                 worker,
                 issued_ms: self.now_ms,
+                grasps: grasps.clone(),
             },
         );
         Some(Event::PerturbationBatch(PerturbationBatch {
@@ -140,7 +205,7 @@ impl PerturbStage {
             model_id: model_id.clone(),
             k_start,
             k_end,
-            grasps: None,
+            grasps,
             perturbations: (k_start..k_end).map(|k| model.perturbation(k)).collect(),
         }))
     }
@@ -188,7 +253,12 @@ impl PerturbStage {
             if let Some(l) = taken {
                 let k_end = l.k_end.min(self.limit);
                 if l.k_start < k_end {
-                    self.requeued.push_back((l.k_start, k_end, l.attempt + 1));
+                    self.requeued.push_back(Pending {
+                        k_start: l.k_start,
+                        k_end,
+                        attempt: l.attempt + 1,
+                        grasps: l.grasps.clone(),
+                    });
                 }
                 out.push(Event::LeaseRequeued(LeaseRequeued {
                     lease: id,
@@ -206,15 +276,35 @@ impl PerturbStage {
     fn stop_at(&mut self, k: u64) {
         self.stopped = true;
         self.limit = self.limit.min(k);
-        self.requeued.retain(|&(k_start, _, _)| k_start < k);
+        self.requeued.retain(|p| p.k_start < k);
         // Leases wholly past the stop point are no longer needed.
         self.outstanding.retain(|_, l| l.k_start < k);
         self.reported.retain(|_, l| l.k_start < k);
     }
 
+    /// Takes the policy's decision for its round: the perturbations up to
+    /// its end may now be issued, with its grasps.
+    fn allocate(&mut self, a: &Allocation) {
+        let ours = self.model.as_ref().is_some_and(|(id, _)| *id == a.model_id);
+        // Decisions arrive in round order; an older one (a repeat) changes nothing.
+        if !ours || !self.adaptive || self.round.as_ref().is_some_and(|r| r.k_end >= a.k_end) {
+            return;
+        }
+        let length = a.k_end.saturating_sub(a.k_start);
+        let workers = u64::from(self.config.workers.max(1));
+        self.next_k = self.next_k.max(a.k_start);
+        self.round = Some(Round {
+            k_end: a.k_end,
+            grasps: a.grasps.clone(),
+            lease_size: length
+                .div_ceil(workers)
+                .clamp(1, self.config.batch_size.max(1)),
+        });
+    }
+
     /// Serves parked workers now that work or the end has come.
     fn serve_parked(&mut self, out: &mut Vec<Event>) {
-        while !self.requeued.is_empty() || (!self.stopped && self.next_k < self.limit) {
+        while !self.requeued.is_empty() || self.has_fresh_work() {
             let Some(worker) = self.parked.pop_first() else {
                 return;
             };
@@ -246,6 +336,7 @@ impl StageMachine for PerturbStage {
                     .to_model()
                     .map_err(|e| StageError::InvalidModel(e.to_string()))?;
                 self.limit = model.params.perturbations as u64;
+                self.adaptive = !model.params.policy.is_fixed();
                 self.model = Some((m.model_id.clone(), model));
                 self.serve_parked(&mut out);
             }
@@ -270,6 +361,10 @@ impl StageMachine for PerturbStage {
                         self.parked.insert(*worker);
                     }
                 }
+                self.serve_parked(&mut out);
+            }
+            Event::Allocation(a) => {
+                self.allocate(a);
                 self.serve_parked(&mut out);
             }
             Event::Stop(Stop { perturbations, .. }) => {

@@ -865,28 +865,12 @@ pub fn aggregate_only(
         model.params.perturbations = n;
     }
     let results = run.eval_results();
-    let mut fold = Aggregator::new(&model);
-    let mut missing_from = None;
-    while !fold.is_done() {
-        let k = fold.next_k();
-        let Some(r) = results.get(&k) else {
-            missing_from = Some(k);
-            break;
-        };
-        let outcomes = r.outcomes().ok_or_else(|| {
-            ReplayError::Missing(format!(
-                "the logged result for k={k} has unknown verdict codes"
-            ))
-        })?;
-        fold.add(&ShapeEvaluation {
-            k,
-            validity: r.validity,
-            log_density: r.log_density,
-            redraws: r.redraws,
-            outcomes,
-        });
-    }
-    let report = fold.finish(&model.evaluate_nominal());
+    let nominal = model.evaluate_nominal();
+    let (report, missing_from) = if model.params.policy.is_fixed() {
+        fold_fixed(&model, &results, &nominal)?
+    } else {
+        fold_adaptive(&model, &results, &nominal)?
+    };
     let matches_logged = (same_settings && missing_from.is_none())
         .then(|| run.plan_result().map(|p| p.report == report))
         .flatten();
@@ -908,6 +892,111 @@ pub fn aggregate_only(
         outcome,
         damaged,
     })
+}
+
+/// The verdicts of `grasps` (`None`: all, in order) in a logged result, or
+/// `None` when the result lacks one of them.
+fn logged_outcomes(
+    r: &EvalResult,
+    grasps: Option<&[u32]>,
+    candidates: usize,
+) -> Result<Option<Vec<pushgrasp_core::Outcome>>, ReplayError> {
+    let all = r.outcomes().ok_or_else(|| {
+        ReplayError::Missing(format!(
+            "the logged result for k={} has unknown verdict codes",
+            r.k
+        ))
+    })?;
+    let picked = match (grasps, &r.grasps) {
+        (None, None) => (all.len() == candidates).then_some(all),
+        (Some(wanted), None) => wanted
+            .iter()
+            .map(|&g| all.get(g as usize).copied())
+            .collect(),
+        (wanted, Some(recorded)) => {
+            let everything: Vec<u32> = (0..candidates as u32).collect();
+            wanted
+                .unwrap_or(&everything)
+                .iter()
+                .map(|g| {
+                    recorded
+                        .binary_search(g)
+                        .ok()
+                        .and_then(|i| all.get(i).copied())
+                })
+                .collect()
+        }
+    };
+    Ok(picked)
+}
+
+/// The fold of a `fixed` run over the logged results: the report, and the
+/// first `k` the logs lack.
+fn fold_fixed(
+    model: &pushgrasp_core::ObjectModel,
+    results: &BTreeMap<u64, &EvalResult>,
+    nominal: &[pushgrasp_core::Outcome],
+) -> Result<(PlanReport, Option<u64>), ReplayError> {
+    let candidates = model.candidates.len();
+    let mut fold = Aggregator::new(model);
+    let mut missing_from = None;
+    while !fold.is_done() {
+        let k = fold.next_k();
+        let Some(outcomes) = results
+            .get(&k)
+            .map(|r| logged_outcomes(r, None, candidates))
+            .transpose()?
+            .flatten()
+        else {
+            missing_from = Some(k);
+            break;
+        };
+        let r = results[&k];
+        fold.add(&ShapeEvaluation {
+            k,
+            validity: r.validity,
+            log_density: r.log_density,
+            redraws: r.redraws,
+            outcomes,
+        });
+    }
+    Ok((fold.finish(nominal), missing_from))
+}
+
+/// The fold of an adaptive run over the logged results, deciding each round
+/// as the aggregate stage does: the report, and the first `k` whose
+/// allocated verdicts the logs lack.
+fn fold_adaptive(
+    model: &pushgrasp_core::ObjectModel,
+    results: &BTreeMap<u64, &EvalResult>,
+    nominal: &[pushgrasp_core::Outcome],
+) -> Result<(PlanReport, Option<u64>), ReplayError> {
+    let candidates = model.candidates.len();
+    let mut fold = pushgrasp_core::allocation::AdaptiveAggregator::new(model)
+        .map_err(|e| ReplayError::Missing(format!("the logged policy cannot run: {e}")))?;
+    let mut missing_from = None;
+    while let Some(allocation) = fold.allocation().cloned() {
+        let k = fold.next_k();
+        let Some(outcomes) = results
+            .get(&k)
+            .map(|r| logged_outcomes(r, allocation.grasps.as_deref(), candidates))
+            .transpose()?
+            .flatten()
+        else {
+            missing_from = Some(k);
+            break;
+        };
+        let r = results[&k];
+        fold.add(&ShapeEvaluation {
+            k,
+            validity: r.validity,
+            log_density: r.log_density,
+            redraws: r.redraws,
+            outcomes,
+        })
+        .map_err(|e| ReplayError::Missing(e.to_string()))?;
+    }
+    Ok((fold.finish(nominal), missing_from))
 }
 
 /// The error for something the logs do not hold: [`ReplayError::Damaged`] when the run's

@@ -103,6 +103,11 @@ pub const TABLE: &[(&str, Route)] = &[
             &[Stage::Perturb, Stage::Worker, Stage::Plan],
         ),
     ),
+    // A policy's decision bounds and shapes the leases of its round.
+    (
+        "pushgrasp.Allocation",
+        Route::new(Channel::Control, &[Stage::Perturb]),
+    ),
     (
         "pushgrasp.Tick",
         Route::new(Channel::Local, &[Stage::Perturb]),

@@ -1,19 +1,24 @@
 //! The worker stage: perturbation batches in, one evaluation result per
-//! perturbation out, then a request for more work.
+//! perturbation out, then a request for more work. A batch with a grasp
+//! subset (an adaptive round) is evaluated on that subset only.
 
 use std::time::Instant;
 
+use pushgrasp_core::allocation::GraspSubset;
 use pushgrasp_core::mechanics::Scratch;
 use pushgrasp_events::{EvalResult, Event, Message, Stage, WorkRequest};
 
 use crate::machine::{StageError, StageMachine};
 
-/// Evaluates every candidate grasp on each perturbation it is given.
+/// Evaluates the candidate grasps of each batch (all, or the batch's subset)
+/// on each perturbation it is given.
 #[derive(Debug)]
 pub struct WorkerStage {
     instance: u32,
     model: Option<(String, pushgrasp_core::ObjectModel)>,
     scratch: Scratch,
+    /// The last subset prepared: a round's leases share it.
+    subset: Option<Box<GraspSubset>>,
     finished: bool,
 }
 
@@ -23,6 +28,7 @@ impl WorkerStage {
             instance,
             model: None,
             scratch: Scratch::default(),
+            subset: None,
             finished: false,
         }
     }
@@ -62,19 +68,26 @@ impl StageMachine for WorkerStage {
                 if &batch.model_id != model_id {
                     return Ok(Vec::new());
                 }
+                if let Some(wanted) = &batch.grasps
+                    && self
+                        .subset
+                        .as_ref()
+                        .is_none_or(|s| s.indices() != wanted.as_slice())
+                {
+                    self.subset = Some(Box::new(GraspSubset::new(model, wanted)));
+                }
                 let mut out = Vec::with_capacity(batch.perturbations.len() + 1);
                 for perturbation in &batch.perturbations {
                     let start = Instant::now();
-                    let evaluation = model.evaluate(perturbation, &mut self.scratch);
-                    let eval_ns = start.elapsed().as_nanos() as u64;
-                    let outcomes = match &batch.grasps {
-                        None => evaluation.outcomes,
-                        Some(subset) => subset
-                            .iter()
-                            .filter_map(|&g| evaluation.outcomes.get(g as usize).copied())
-                            .collect(),
+                    let evaluation = match (&batch.grasps, &self.subset) {
+                        (Some(_), Some(subset)) => {
+                            subset.evaluate(model, perturbation, &mut self.scratch)
+                        }
+                        _ => model.evaluate(perturbation, &mut self.scratch),
                     };
-                    let (verdicts, aligned_edges) = EvalResult::encode_outcomes(&outcomes);
+                    let eval_ns = start.elapsed().as_nanos() as u64;
+                    let (verdicts, aligned_edges) =
+                        EvalResult::encode_outcomes(&evaluation.outcomes);
                     out.push(Event::EvalResult(EvalResult {
                         model_id: model_id.clone(),
                         lease: batch.lease,
@@ -84,7 +97,11 @@ impl StageMachine for WorkerStage {
                         validity: evaluation.validity,
                         log_density: evaluation.log_density,
                         redraws: evaluation.redraws,
-                        grasps: batch.grasps.clone(),
+                        grasps: batch
+                            .grasps
+                            .as_ref()
+                            .and(self.subset.as_ref())
+                            .map(|s| s.indices().to_vec()),
                         verdicts,
                         aligned_edges,
                         eval_ns,

@@ -51,6 +51,7 @@ fn perturb_with_model() -> (PerturbStage, Sender) {
     let mut stage = PerturbStage::new(PerturbConfig {
         batch_size: 3,
         lease_timeout_ms: TIMEOUT_MS,
+        workers: 1,
     });
     let mut contour = Sender::new(Stage::Contour);
     let out = contour.send(&mut stage, Event::ObjectModel(model_event().1));

@@ -1,5 +1,11 @@
 //! The aggregate process: folds the results the workers publish and
-//! publishes progress, the stop decision and the plan result on `control`.
+//! publishes progress, the stop decision, the plan result and (adaptive
+//! runs) the allocation decisions on `control`.
+//!
+//! `control` keeps only a few samples per subscriber, which is enough for
+//! allocations: after a decision the fold cannot move (nor publish more than
+//! one progress event) until the perturb stage has read it and issued the
+//! round's leases.
 
 use pushgrasp_events::{Stage, decode};
 use pushgrasp_ipc::{IpcError, IpcNode, Role, WaitLoop, Wake};
@@ -98,6 +104,18 @@ fn one_run(
         Some(TICK),
     )?;
     let mut has_model = false;
+    let publish = |out: Vec<pushgrasp_pipeline::Outgoing>| -> Result<(), ProcessError> {
+        for out in out {
+            if routing::route(&out.event).channel != Channel::Control {
+                continue;
+            }
+            match control.send(&out.bytes) {
+                Ok(_) | Err(IpcError::NoSubscriber { .. }) => {}
+                Err(e) => return Err(e.into()),
+            }
+        }
+        Ok(())
+    };
     let result = loop {
         // The model's history sample may arrive without a wake-up: look often until it is here.
         let sleep = if has_model { MAX_SLEEP } else { RETRY_SLEEP };
@@ -130,7 +148,8 @@ fn one_run(
                 let Some(message) = accept(&mut host, &bytes)? else {
                     continue;
                 };
-                deliver(&mut host, Some(&message), &bytes)?;
+                // An adaptive run's first decision comes with the model.
+                publish(deliver(&mut host, Some(&message), &bytes)?)?;
                 has_model = true;
             }
             if !has_model {
@@ -148,15 +167,7 @@ fn one_run(
         }
         inputs.extend(results.recv_all()?);
         for bytes in inputs {
-            for out in deliver(&mut host, None, &bytes)? {
-                if routing::route(&out.event).channel != Channel::Control {
-                    continue;
-                }
-                match control.send(&out.bytes) {
-                    Ok(_) | Err(IpcError::NoSubscriber { .. }) => {}
-                    Err(e) => return Err(e.into()),
-                }
-            }
+            publish(deliver(&mut host, None, &bytes)?)?;
         }
     };
     host.finish()?;

@@ -18,6 +18,7 @@
 pub mod bounds;
 pub mod counterfactual;
 pub mod gittins;
+pub mod live;
 mod policy;
 
 use std::sync::Arc;
@@ -26,6 +27,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Beta, Distribution};
 
+pub use live::{AdaptiveAggregator, AllocationSummary, GraspSubset};
 pub use policy::{POLICY_NAMES, Policy, PolicyParseError};
 
 use crate::quality::{Convergence, GraspQuality, wilson_interval};
@@ -95,6 +97,8 @@ pub enum AllocationError {
     Done,
     #[error("perturbation {k} was allocated {expected} grasps but {got} verdicts arrived")]
     WrongCount { k: u64, expected: usize, got: usize },
+    #[error("the fold expects perturbation {expected}, not {got}")]
+    OutOfOrder { expected: u64, got: u64 },
 }
 
 /// The result of an allocated run.
@@ -262,6 +266,27 @@ impl Allocator {
     /// The decisions made so far.
     pub fn allocations(&self) -> &[Allocation] {
         &self.allocations
+    }
+
+    /// `N`: the most perturbations the run may use.
+    pub fn limit(&self) -> u64 {
+        self.limit
+    }
+
+    /// Grasp-perturbation evaluations folded so far.
+    pub fn evaluations(&self) -> u64 {
+        self.evaluations
+    }
+
+    /// The `(g*, Q*)` the run would report now (grasp 0 and 0 before any data).
+    pub fn current_best(&self) -> (usize, f64) {
+        self.best()
+    }
+
+    /// Why the run ended, once it has.
+    pub fn stop_reason(&self) -> Option<StopReason> {
+        self.stopped
+            .or((self.next_k >= self.limit).then_some(StopReason::Limit))
     }
 
     /// The allocation covering perturbation [`Allocator::next_k`], deciding a

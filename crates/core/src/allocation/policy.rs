@@ -75,6 +75,11 @@ pub struct PolicyParseError {
 pub const POLICY_NAMES: [&str; 6] = ["fixed", "prune", "lucb", "thompson", "ucb", "gittins"];
 
 impl Policy {
+    /// Whether this is `fixed` (every grasp on every perturbation).
+    pub fn is_fixed(&self) -> bool {
+        matches!(self, Policy::Fixed)
+    }
+
     /// The policy's name (`fixed`, `prune`, ...).
     pub fn name(&self) -> &'static str {
         match self {
