@@ -54,6 +54,19 @@ pub const RETRY_SLEEP: Duration = Duration::from_millis(5);
 /// The longest a stage sleeps without a wake-up.
 pub const MAX_SLEEP: Duration = Duration::from_millis(500);
 
+/// How long a driver waiting for its run's events may sleep: until the
+/// run's deadline if one is still to be sent (at least 1 ms, so a passed
+/// deadline does not spin), otherwise [`MAX_SLEEP`].
+pub fn sleep_before_deadline(deadline: Option<std::time::Instant>, sent: bool) -> Duration {
+    match deadline {
+        Some(d) if !sent => d
+            .saturating_duration_since(std::time::Instant::now())
+            .min(MAX_SLEEP)
+            .max(Duration::from_millis(1)),
+        _ => MAX_SLEEP,
+    }
+}
+
 /// The recorder of a stage, if recording.
 pub fn recorder(
     options: &StageOptions,

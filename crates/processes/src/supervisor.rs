@@ -17,7 +17,7 @@ use pushgrasp_ipc::{IpcConfig, IpcNode, Role, WaitLoop, Wake, cleanup_prefix, le
 use pushgrasp_pipeline::routing;
 use pushgrasp_pipeline::{Machine, Recorder, StageHost, log_scene};
 
-use crate::common::{MAX_SLEEP, ProcessError, TICK};
+use crate::common::{ProcessError, TICK, sleep_before_deadline};
 use crate::{StageKind, bootstrap};
 
 /// How long the stages may take to publish the object model before the run is given up.
@@ -358,13 +358,7 @@ fn follow(
     let mut deadline_sent = false;
     let mut stop = None;
     loop {
-        let sleep = match config.deadline {
-            Some(d) if !deadline_sent => d
-                .saturating_duration_since(Instant::now())
-                .min(MAX_SLEEP)
-                .max(Duration::from_millis(1)),
-            _ => MAX_SLEEP,
-        };
+        let sleep = sleep_before_deadline(config.deadline, deadline_sent);
         let fired = match attached.wait(sleep)? {
             Wake::Terminate => {
                 config.cancel.store(true, Ordering::Relaxed);

@@ -31,7 +31,7 @@ use pushgrasp_pipeline::{Machine, Recorder, StageHost, log_scene, routing};
 
 use crate::StageKind;
 use crate::commands::{self, INVALID};
-use crate::common::{MAX_SLEEP, ProcessError, SUPERVISOR_PID_ENV, TICK};
+use crate::common::{ProcessError, SUPERVISOR_PID_ENV, TICK, sleep_before_deadline};
 use crate::supervisor::{PlanPorts, describe, plan_ports};
 
 /// How long the processes may take to open their ports.
@@ -620,13 +620,7 @@ impl WarmSupervisor {
             let mut replacements: Vec<(Instant, u64)> = Vec::new();
             let mut deadline_sent = false;
             loop {
-                let sleep = match run.deadline {
-                    Some(d) if !deadline_sent => d
-                        .saturating_duration_since(Instant::now())
-                        .min(MAX_SLEEP)
-                        .max(Duration::from_millis(1)),
-                    _ => MAX_SLEEP,
-                };
+                let sleep = sleep_before_deadline(run.deadline, deadline_sent);
                 let fired = match attached.wait(sleep)? {
                     Wake::Terminate => {
                         run.cancel.store(true, Ordering::Relaxed);
