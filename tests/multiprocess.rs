@@ -108,6 +108,7 @@ struct Running {
 fn start_long_run(
     id: &str,
     dir: &Path,
+    perturbations: &str,
     extra: &[&str],
 ) -> (Running, impl Iterator<Item = serde_json::Value>) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_pushgrasp"))
@@ -118,7 +119,7 @@ fn start_long_run(
             "--rho",
             "10",
             "-n",
-            "1500",
+            perturbations,
             "--workers",
             "2",
             "--json",
@@ -135,7 +136,10 @@ fn start_long_run(
     let lines = BufReader::new(child.stderr.take().unwrap())
         .lines()
         .map_while(Result::ok)
-        .filter_map(|l| serde_json::from_str::<serde_json::Value>(&l).ok());
+        // Progress events are JSON lines; a warning stays a string.
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(&l).unwrap_or(serde_json::Value::String(l))
+        });
     let mut out = child.stdout.take().unwrap();
     let stdout = std::thread::spawn(move || {
         let mut bytes = Vec::new();
@@ -225,7 +229,7 @@ fn requeues(run: &Path) -> Vec<String> {
         .collect()
 }
 
-fn in_process_reference() -> String {
+fn in_process_reference(perturbations: &str) -> String {
     result_of(&pushgrasp(&[
         "plan",
         "--shape",
@@ -233,7 +237,7 @@ fn in_process_reference() -> String {
         "--rho",
         "10",
         "-n",
-        "1500",
+        perturbations,
         "--json",
         "-q",
         "--in-process",
@@ -244,14 +248,14 @@ fn in_process_reference() -> String {
 fn a_killed_worker_has_its_leases_requeued_and_the_result_is_unchanged() {
     let dir = temp_dir("kill-worker");
     let id = prefix_id("killw");
-    let (child, mut progress) = start_long_run(&id, &dir, &[]);
+    let (child, mut progress) = start_long_run(&id, &dir, "1500", &[]);
     wait_for_progress(&mut progress, 150);
     let victims = stage_pids(&id, "worker --instance 0");
     assert_eq!(victims.len(), 1, "{victims:?}");
     signal(victims[0], "KILL");
     let _rest: Vec<_> = progress.collect();
     let o = finish(child);
-    assert_eq!(result_of(&o), in_process_reference());
+    assert_eq!(result_of(&o), in_process_reference("1500"));
     let requeued = requeues(&dir.join(&id));
     assert!(
         requeued.iter().any(|l| l.contains("worker_gone")),
@@ -274,18 +278,29 @@ fn a_killed_worker_has_its_leases_requeued_and_the_result_is_unchanged() {
 fn a_hung_worker_loses_its_lease_to_the_timeout() {
     let dir = temp_dir("hang-worker");
     let id = prefix_id("hangw");
-    let (child, mut progress) = start_long_run(&id, &dir, &["--lease-timeout", "1"]);
+    // The stopped worker always holds a lease: one it is evaluating, or one whose results
+    // are folded but that it never reported finished. Either times out after 0.2 s, so the
+    // run must go on for longer than that after the stop (this one takes about 1.5 s on an
+    // idle machine; a loaded machine only makes it longer).
+    let (child, mut progress) = start_long_run(&id, &dir, "6000", &["--lease-timeout", "0.2"]);
     wait_for_progress(&mut progress, 150);
     let victims = stage_pids(&id, "worker --instance 1");
     assert_eq!(victims.len(), 1);
     signal(victims[0], "STOP");
-    let _rest: Vec<_> = progress.collect();
+    let rest: Vec<_> = progress.collect();
     let o = finish(child);
-    assert_eq!(result_of(&o), in_process_reference());
+    assert_eq!(result_of(&o), in_process_reference("6000"));
     let requeued = requeues(&dir.join(&id));
     assert!(
         requeued.iter().any(|l| l.contains("timeout")),
         "{requeued:?}"
+    );
+    // The operator is told which worker stopped answering.
+    assert!(
+        rest.iter().any(|l| l
+            .as_str()
+            .is_some_and(|w| w.contains("worker-1 stopped answering"))),
+        "{rest:?}"
     );
     assert_no_leftovers(&id);
     let _ = std::fs::remove_dir_all(&dir);
@@ -294,7 +309,7 @@ fn a_hung_worker_loses_its_lease_to_the_timeout() {
 fn a_dead_stage_is_reported(stage: &str) {
     let dir = temp_dir(&format!("kill-{stage}"));
     let id = prefix_id(&format!("kill{stage}"));
-    let (child, mut progress) = start_long_run(&id, &dir, &[]);
+    let (child, mut progress) = start_long_run(&id, &dir, "1500", &[]);
     wait_for_progress(&mut progress, 100);
     let victims = stage_pids(&id, &format!("stage {stage}"));
     assert_eq!(victims.len(), 1);
@@ -326,7 +341,7 @@ fn a_killed_perturb_stage_fails_the_run_cleanly() {
 fn garbage_on_the_results_topic_is_logged_and_ignored() {
     let dir = temp_dir("garbage");
     let id = prefix_id("garbage");
-    let (child, mut progress) = start_long_run(&id, &dir, &[]);
+    let (child, mut progress) = start_long_run(&id, &dir, "1500", &[]);
     wait_for_progress(&mut progress, 50);
     let cfg = IpcConfig::new(Prefix::for_run(&id).unwrap()).with_workers(2);
     {
@@ -349,7 +364,7 @@ fn garbage_on_the_results_topic_is_logged_and_ignored() {
     }
     let _rest: Vec<_> = progress.collect();
     let o = finish(child);
-    assert_eq!(result_of(&o), in_process_reference());
+    assert_eq!(result_of(&o), in_process_reference("1500"));
     let rejected = pushgrasp(&[
         "log",
         "cat",
