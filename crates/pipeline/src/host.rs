@@ -142,6 +142,15 @@ impl<M: StageMachine> StageHost<M> {
                 bytes,
             });
         }
+        // The opening of a run reaches the disk at once: a run whose driver dies before any
+        // stage logged it can still be resumed from its request.
+        if let Some(r) = &mut self.recorder
+            && outgoing
+                .iter()
+                .any(|o| matches!(o.event, Event::RunInfo(_) | Event::PlanRequest(_)))
+        {
+            r.flush()?;
+        }
         Ok(outgoing)
     }
 
