@@ -309,8 +309,33 @@ static RUN_CASES: AtomicU64 = AtomicU64::new(0);
 #[test]
 fn verify_and_recover_on_damaged_run_directories_keep_the_exit_code_contract() {
     let total = cases("RUNS", 40);
-    let corpus = corpus();
     let tmp = tempfile::tempdir().unwrap();
+    // [complete (unchanged), damaged, not replayable]
+    let counts = [AtomicU64::new(0), AtomicU64::new(0), AtomicU64::new(0)];
+    // Each case replays a whole run: the long budget needs every core. Each thread has its
+    // own runner (and so its own random seed).
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get() as u32);
+    let threads = threads.min(total.max(1));
+    std::thread::scope(|scope| {
+        for t in 0..threads {
+            let share = total / threads + u32::from(t < total % threads);
+            let (tmp, counts) = (tmp.path(), &counts);
+            scope.spawn(move || damage_run_directories(share, tmp, counts));
+        }
+    });
+    let count = |i: usize| counts[i].load(Ordering::Relaxed);
+    eprintln!(
+        "fuzz: {} damaged run directories: {} complete (unchanged), {} damaged, 0 diverged, {} not replayable; no panic",
+        RUN_CASES.load(Ordering::Relaxed),
+        count(0),
+        count(1),
+        count(2)
+    );
+}
+
+/// `cases` damaged copies of the golden run, each verified and recovered.
+fn damage_run_directories(cases: u32, tmp: &Path, counts: &[AtomicU64; 3]) {
+    let corpus = corpus();
     let damage = prop::collection::vec(
         (
             0..corpus.files.len(),
@@ -321,12 +346,13 @@ fn verify_and_recover_on_damaged_run_directories_keep_the_exit_code_contract() {
         ),
         1..4,
     );
-    let counts = [Cell::new(0u64), Cell::new(0), Cell::new(0)];
-    let count = |i: usize| counts[i].set(counts[i].get() + 1);
-    runner(total)
+    let count = |i: usize| {
+        counts[i].fetch_add(1, Ordering::Relaxed);
+    };
+    runner(cases)
         .run(&damage, |damage| {
             let case = RUN_CASES.fetch_add(1, Ordering::Relaxed);
-            let dir = tmp.path().join(format!("run-{case}"));
+            let dir = tmp.join(format!("run-{case}"));
             std::fs::create_dir_all(&dir).unwrap();
             let mut files: Vec<Option<Vec<u8>>> =
                 corpus.files.iter().map(|(_, b)| Some(b.clone())).collect();
@@ -388,13 +414,6 @@ fn verify_and_recover_on_damaged_run_directories_keep_the_exit_code_contract() {
             Ok(())
         })
         .unwrap();
-    eprintln!(
-        "fuzz: {} damaged run directories: {} complete (unchanged), {} damaged, 0 diverged, {} not replayable; no panic",
-        RUN_CASES.load(Ordering::Relaxed),
-        counts[0].get(),
-        counts[1].get(),
-        counts[2].get()
-    );
 }
 
 /// The event without its measurement fields (timings differ from run to run).
