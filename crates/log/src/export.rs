@@ -109,12 +109,13 @@ impl JsonLogWriter {
     /// Registers a JSON Schema (encoding `jsonschema`); the same name and bytes
     /// again give the same id.
     pub fn add_schema(&mut self, name: &str, schema: &[u8]) -> Result<u16> {
-        if name.is_empty() || serde_json::from_slice::<Json>(schema).is_err() {
+        if name.is_empty() {
             return Err(Error::InvalidSchema {
                 name: name.to_owned(),
-                reason: "empty name or not JSON".into(),
+                reason: "the schema name is empty".into(),
             });
         }
+        crate::writer::check_json_schema(name, schema)?;
         let key = (name.to_owned(), schema.to_vec());
         if let Some(&id) = self.schemas.get(&key) {
             return Ok(id);

@@ -346,12 +346,7 @@ impl LogWriter {
                 reason: "the schema name is empty".to_owned(),
             });
         }
-        if let Err(e) = serde_json::from_slice::<serde_json::Value>(schema) {
-            return Err(Error::InvalidSchema {
-                name: name.to_owned(),
-                reason: format!("not a JSON document: {e}"),
-            });
-        }
+        check_json_schema(name, schema)?;
         let id = self.inner()?.add_schema(name, SCHEMA_ENCODING, schema)?;
         if !self.schemas.contains(&id) {
             self.schemas.push(id);
@@ -524,4 +519,25 @@ pub fn now_ns() -> Result<u64> {
         .duration_since(UNIX_EPOCH)
         .map_err(|_| Error::Clock)?;
     u64::try_from(since.as_nanos()).map_err(|_| Error::Clock)
+}
+
+/// Checks that `schema` parses as JSON, once per distinct schema in a process: every stage
+/// log of every run registers the same embedded schemas, and parsing them again for each
+/// file was a sixth of the instructions of a short recorded run.
+pub(crate) fn check_json_schema(name: &str, schema: &[u8]) -> Result<()> {
+    static CHECKED: std::sync::OnceLock<std::sync::Mutex<std::collections::HashSet<Vec<u8>>>> =
+        std::sync::OnceLock::new();
+    let checked = CHECKED.get_or_init(Default::default);
+    let known = |set: &std::collections::HashSet<Vec<u8>>| set.contains(schema);
+    if checked.lock().map(|set| known(&set)).unwrap_or(false) {
+        return Ok(());
+    }
+    serde_json::from_slice::<serde::de::IgnoredAny>(schema).map_err(|e| Error::InvalidSchema {
+        name: name.to_owned(),
+        reason: format!("not a JSON document: {e}"),
+    })?;
+    if let Ok(mut set) = checked.lock() {
+        set.insert(schema.to_vec());
+    }
+    Ok(())
 }
