@@ -337,10 +337,20 @@ fn a_foreign_or_forged_plan_result_on_the_control_service_is_logged_and_ignored(
 /// Kills `plan` with SIGKILL at several moments, from right after the start to the middle
 /// of the run; every time its stages must be gone, with every file of the run, within 10 s
 /// (they go within milliseconds; the bound leaves room for a machine loaded by the
-/// parallel tests, under which 2 s was once exceeded).
+/// parallel tests, under which 2 s was once exceeded). `PUSHGRASP_ORPHAN_TRIALS=N` runs N
+/// trials (kills spread over the first 600 ms) instead and prints each time: the measurement
+/// of the 2 s target in the README.
 #[test]
 fn orphans_of_a_killed_plan_exit_and_remove_the_run_promptly() {
-    let delays_ms = [0u64, 20, 60, 150, 400, 0];
+    let mut delays_ms = vec![0u64, 20, 60, 150, 400, 0];
+    if let Some(trials) = std::env::var("PUSHGRASP_ORPHAN_TRIALS")
+        .ok()
+        .and_then(|t| t.parse::<u64>().ok())
+    {
+        delays_ms = (0..trials).map(|t| (t * 37) % 600).collect();
+    }
+    let last = delays_ms.len() - 1;
+    let mut times = Vec::new();
     for (trial, delay) in delays_ms.into_iter().enumerate() {
         let id = unique(&format!("orphan{trial}"));
         let mut child = bin()
@@ -351,7 +361,7 @@ fn orphans_of_a_killed_plan_exit_and_remove_the_run_promptly() {
             .spawn()
             .unwrap();
         let supervisor = format!("PUSHGRASP_SUPERVISOR_PID={}", child.id());
-        if trial == delays_ms.len() - 1 {
+        if trial == last {
             // In the middle of the run: once the workers have folded results.
             let started = Instant::now();
             while started.elapsed() < Duration::from_secs(30)
@@ -385,7 +395,15 @@ fn orphans_of_a_killed_plan_exit_and_remove_the_run_promptly() {
             took < Duration::from_secs(10),
             "trial {trial} (kill after {delay} ms): orphans took {took:?}"
         );
+        times.push(took);
     }
+    times.sort();
+    eprintln!(
+        "orphans: {} trials, gone after median {:?}, slowest {:?}",
+        times.len(),
+        times[times.len() / 2],
+        times[times.len() - 1]
+    );
 }
 
 /// The name iceoryx2 0.10 gives the global management segment of prefix `pg_<id>_`.
