@@ -376,3 +376,80 @@ fn garbage_on_the_results_topic_is_logged_and_ignored() {
     assert_no_leftovers(&id);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn an_adaptive_run_is_the_same_in_process_and_with_1_2_and_4_worker_processes_and_verifies() {
+    let dir = temp_dir("adaptive");
+    let record = dir.to_str().unwrap();
+    let common = [
+        "plan",
+        "--shape",
+        "plug",
+        "-n",
+        "150",
+        "--seed",
+        "4",
+        "--policy",
+        "thompson:arms=4",
+        "--json",
+        "-q",
+        "--record",
+        record,
+    ];
+    let in_process = |workers: &str| {
+        let id = prefix_id(&format!("adaptive-threads{workers}"));
+        let o = pushgrasp(
+            &[
+                &common[..],
+                &["--in-process", "--workers", workers, "--run-id", &id],
+            ]
+            .concat(),
+        );
+        (id, result_of(&o))
+    };
+    let (first, reference) = in_process("1");
+    let mut runs = vec![first];
+    for workers in ["2", "4"] {
+        let (id, result) = in_process(workers);
+        assert_eq!(result, reference, "{workers} threads");
+        runs.push(id);
+    }
+    for workers in ["1", "2", "4"] {
+        let id = prefix_id(&format!("adaptive{workers}"));
+        let o = pushgrasp(
+            &[
+                &common[..],
+                &["--workers", workers, "--ipc-prefix", &id, "--run-id", &id],
+            ]
+            .concat(),
+        );
+        assert_eq!(result_of(&o), reference, "{workers} worker processes");
+        assert_no_leftovers(&id);
+        runs.push(id);
+    }
+    let doc: serde_json::Value = serde_json::from_str(&reference).unwrap();
+    let summary = &doc["allocation"];
+    assert!(
+        summary["evaluations"].as_u64().unwrap() < summary["fixed_evaluations"].as_u64().unwrap(),
+        "{summary}"
+    );
+    for id in runs {
+        let run = dir.join(&id);
+        let verify = pushgrasp(&["replay", run.to_str().unwrap(), "--verify"]);
+        assert_eq!(
+            verify.status.code(),
+            Some(0),
+            "{id}: {}",
+            String::from_utf8_lossy(&verify.stdout)
+        );
+        let again = pushgrasp(&[
+            "replay",
+            run.to_str().unwrap(),
+            "--aggregate-only",
+            "--json",
+        ]);
+        let again: serde_json::Value = serde_json::from_slice(&again.stdout).unwrap();
+        assert_eq!(again["matches_logged"], true, "{id}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -37,6 +37,14 @@ pub struct ExperimentArgs {
     #[arg(long, default_value_t = 2000, value_name = "N")]
     pub reference: usize,
 
+    /// Judge against a held-out reference: record twice `--reference`
+    /// perturbations, run the policies over the first half and take the
+    /// reference best from the second. Without it a policy that evaluates the
+    /// leading grasps on most of the recorded perturbations is judged
+    /// against its own verdicts (a fixed run over all of them is always right).
+    #[arg(long, conflicts_with = "recordings")]
+    pub held_out: bool,
+
     /// Use these complete recordings (`plan --record -n 2000` run directories)
     /// instead of recording; repeatable.
     #[arg(long = "recording", value_name = "RUN_DIR", conflicts_with = "shapes")]
@@ -191,6 +199,22 @@ fn record(model: &ObjectModel) -> VerdictMatrix {
         let _ = matrix.push(row);
     }
     matrix
+}
+
+/// The recorded perturbations before row `at` and from it on, as two matrices.
+fn split_rows(matrix: &VerdictMatrix, at: usize) -> (VerdictMatrix, VerdictMatrix) {
+    let (mut head, mut tail) = (
+        VerdictMatrix::new(matrix.grasps()),
+        VerdictMatrix::new(matrix.grasps()),
+    );
+    let mut flags = Vec::with_capacity(matrix.grasps());
+    for row in 0..matrix.perturbations() {
+        flags.clear();
+        flags.extend((0..matrix.grasps()).map(|g| matrix.success(row, g)));
+        // Every row has one flag per candidate by construction.
+        let _ = if row < at { &mut head } else { &mut tail }.push(&flags);
+    }
+    (head, tail)
 }
 
 fn load_recording(dir: &std::path::Path) -> Result<Dataset> {
@@ -360,14 +384,21 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
         for name in &names {
             let shape = load_builtin(name)?;
             for &seed in &args.part_seeds {
+                let recorded = if args.held_out { 2 } else { 1 } * args.reference;
                 let params = PlanParams {
-                    perturbations: args.reference,
+                    perturbations: recorded,
                     seed,
                     ..PlanParams::default()
                 };
                 let model = build_model(&shape, params)?;
-                let matrix = with_threads(args.threads, || record(&model))?;
-                let reference_q = matrix.reference_q();
+                let all = with_threads(args.threads, || record(&model))?;
+                let (matrix, reference_q) = if args.held_out {
+                    let (runs, held_out) = split_rows(&all, args.reference);
+                    (runs, held_out.reference_q())
+                } else {
+                    let reference_q = all.reference_q();
+                    (all, reference_q)
+                };
                 out.push(Dataset {
                     part: name.clone(),
                     part_seed: seed,

@@ -6,7 +6,10 @@
 mod common;
 
 use common::*;
+use proptest::prelude::*;
 use pushgrasp_core::allocation::Policy;
+use pushgrasp_core::allocation::counterfactual::{VerdictMatrix, simulate};
+use pushgrasp_core::mechanics::Scratch;
 use pushgrasp_core::{PlanParams, StopRule, plan};
 use pushgrasp_events::Event;
 use pushgrasp_pipeline::replay::{Outcome, aggregate_only, load_run, verify};
@@ -30,6 +33,8 @@ fn every_policy_gives_the_direct_planners_result_for_1_2_and_4_workers() {
         ("t_bracket", "thompson:round=3", 2),
         ("u_bracket", "ucb", 4),
         ("hook_bracket", "gittins:arms=4", 5),
+        ("rectangle", "prune:round=2,growth=1", 6),
+        ("l_bracket", "thompson:arms=3,growth=2", 7),
     ] {
         let params = params(policy, 60, seed);
         let req = request(shape, params.clone());
@@ -128,5 +133,101 @@ fn an_adaptive_recording_verifies_and_its_leases_carry_the_decided_subsets() {
     for r in &results {
         let n = r.grasps.as_ref().map_or(r.verdicts.len(), Vec::len);
         assert_eq!(r.verdicts.len(), n);
+    }
+}
+
+/// Every verdict of every grasp on perturbations `0..n`, computed directly.
+fn complete_verdicts(model: &pushgrasp_core::ObjectModel, n: u64) -> VerdictMatrix {
+    let mut scratch = Scratch::default();
+    let mut matrix = VerdictMatrix::new(model.candidates.len());
+    for k in 0..n {
+        let evaluation = model.evaluate_k(k, &mut scratch);
+        let flags: Vec<bool> = evaluation
+            .outcomes
+            .iter()
+            .map(|o| o.verdict.is_success())
+            .collect();
+        matrix.push(&flags).unwrap();
+    }
+    matrix
+}
+
+/// The decisions the aggregator logged, as the policy's own type.
+fn logged_allocations(run_dir: &std::path::Path) -> Vec<pushgrasp_core::allocation::Allocation> {
+    let run = load_run(run_dir).unwrap();
+    run.stages
+        .iter()
+        .filter(|s| s.stage == pushgrasp_events::Stage::Aggregate)
+        .flat_map(|s| &s.entries)
+        .filter_map(|e| match &e.message.event {
+            Event::Allocation(a)
+                if e.message.header.stage == pushgrasp_events::Stage::Aggregate =>
+            {
+                Some(pushgrasp_core::allocation::Allocation {
+                    round: a.round,
+                    k_start: a.k_start,
+                    k_end: a.k_end,
+                    grasps: a.grasps.clone(),
+                })
+            }
+            _ => None,
+        })
+        .collect()
+}
+
+fn live_policies() -> impl Strategy<Value = String> {
+    (
+        prop::sample::select(vec!["prune", "lucb", "thompson", "ucb", "gittins"]),
+        1u32..8,
+        prop_oneof![Just(1.0), Just(1.25), 1.0..2.5f64],
+        2u32..6,
+    )
+        .prop_map(|(name, round, growth, arms)| match name {
+            "prune" => format!("prune:round={round},growth={growth}"),
+            _ => format!("{name}:round={round},growth={growth},arms={arms}"),
+        })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(12))]
+
+    /// The live fold decides exactly what the counterfactual run of the
+    /// same policy decides over the same verdicts: the decisions are a pure
+    /// function of the folded statistics, whatever the workers' timing.
+    #[test]
+    fn live_decisions_equal_the_counterfactual_run_on_the_same_verdicts(
+        shape in prop::sample::select(vec!["l_bracket", "plug", "t_bracket", "rectangle"]),
+        policy in live_policies(),
+        seed in 0u64..50,
+        n in 10u64..70,
+        workers in 1u32..4,
+        window in any::<bool>(),
+    ) {
+        let tmp = tempfile::tempdir().unwrap();
+        let params = PlanParams {
+            stop_rule: if window { StopRule::moving_window() } else { StopRule::Fixed },
+            ..params(&policy, n as usize, seed)
+        };
+        let req = request(shape, params.clone());
+        let model = core_model(&req);
+        let matrix = complete_verdicts(&model, n);
+        let order: Vec<usize> = (0..n as usize).collect();
+        let counterfactual =
+            simulate(params.policy, &matrix, &order, n, seed, params.stop_rule).unwrap();
+        let out = run_in_process(req, &config("p", &params, workers, Some(tmp.path())), |_| {})
+            .unwrap();
+        let live = &out.result.report;
+        prop_assert_eq!(logged_allocations(&out.run_dir.unwrap()), counterfactual.allocations.clone());
+        prop_assert_eq!(live.best, counterfactual.best);
+        prop_assert_eq!(live.q_star.to_bits(), counterfactual.q_star.to_bits());
+        prop_assert_eq!(live.perturbations, counterfactual.perturbations);
+        prop_assert_eq!(&live.convergence, &counterfactual.convergence);
+        let summary = live.allocation.as_ref().unwrap();
+        prop_assert_eq!(summary.evaluations, counterfactual.evaluations);
+        prop_assert_eq!(summary.stop, counterfactual.stop);
+        prop_assert_eq!(&summary.pruned_after_round, &counterfactual.pruned_after_round);
+        let per_grasp: Vec<u64> = live.grasps.iter().map(|g| g.evaluations).collect();
+        let expected: Vec<u64> = counterfactual.grasps.iter().map(|g| g.evaluations).collect();
+        prop_assert_eq!(per_grasp, expected);
     }
 }

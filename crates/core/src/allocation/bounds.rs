@@ -23,11 +23,23 @@ pub fn bernoulli_kl(p: f64, q: f64) -> f64 {
     (term(p, q) + term(1.0 - p, 1.0 - q)).max(0.0)
 }
 
-/// Bisection steps within the Pinsker bracket (at most 1 wide): 2^-30 is far
-/// below any difference a policy acts on.
-const STEPS: usize = 30;
+/// Most refinement steps of [`kl_upper`]; Newton's method converges in
+/// about six, bisection (the fallback) gains one bit per step.
+const STEPS: usize = 64;
 
-/// The largest `q >= s/n` with `n kl(s/n, q) <= beta` (1 when `n = 0`).
+/// A Newton step shorter than this ends the search: the step after it would
+/// change the bound by less than `1e-20`, far below anything a policy acts on.
+const TOLERANCE: f64 = 1e-10;
+
+/// The largest `q >= s/n` with `n kl(s/n, q) <= beta` (1 when `n = 0`), to
+/// within `1e-10`.
+///
+/// `kl(p, .)` is convex and increasing on `[p, 1)`, so Newton's method
+/// started above the root stays above it and descends to it quadratically
+/// (the tangent lies below the curve); a step that would leave the bracket
+/// (only possible through rounding) bisects instead. The policies call this
+/// after every perturbation for every evaluated grasp, where the bisection
+/// it replaces spent 60 logarithms per call (this one about 12).
 pub fn kl_upper(successes: u64, n: u64, beta: f64) -> f64 {
     if n == 0 {
         return 1.0;
@@ -39,18 +51,33 @@ pub fn kl_upper(successes: u64, n: u64, beta: f64) -> f64 {
     }
     // Pinsker's inequality kl(p, q) >= 2 (q - p)^2 brackets the answer.
     let (mut lo, mut hi) = (p, (p + (0.5 * level).sqrt()).min(1.0));
-    if bernoulli_kl(p, hi) <= level {
+    let mut kl_hi = bernoulli_kl(p, hi);
+    if kl_hi <= level {
         return hi;
     }
+    // Invariant: kl(p, lo) <= level < kl(p, hi); hi is what is returned, so
+    // the bound errs (by under 1e-10) on the safe side: a little too wide.
     for _ in 0..STEPS {
-        let mid = 0.5 * (lo + hi);
-        if bernoulli_kl(p, mid) <= level {
-            lo = mid;
+        let excess = kl_hi - level;
+        // At hi = 1 the slope is infinite and the step undefined: bisect.
+        let slope = (hi - p) / (hi * (1.0 - hi));
+        let newton = hi - excess / slope;
+        let (next, converging) = if newton > lo && newton < hi {
+            (newton, hi - newton < TOLERANCE)
         } else {
-            hi = mid;
+            (0.5 * (lo + hi), false)
+        };
+        let kl_next = bernoulli_kl(p, next);
+        if kl_next <= level {
+            lo = next;
+        } else {
+            (hi, kl_hi) = (next, kl_next);
+        }
+        if converging || hi - lo < TOLERANCE {
+            break;
         }
     }
-    lo
+    hi
 }
 
 /// The smallest `q <= s/n` with `n kl(s/n, q) <= beta` (0 when `n = 0`).
@@ -75,6 +102,35 @@ mod tests {
         // The bound is where n kl reaches the level.
         assert!((1000.0 * bernoulli_kl(0.8, hi1k) - beta).abs() < 1e-6);
         assert!((1000.0 * bernoulli_kl(0.8, lo1k) - beta).abs() < 1e-6);
+    }
+
+    #[test]
+    fn newton_finds_the_root_bisection_finds() {
+        // The plain bisection of the definition, to 2^-50.
+        let bisect = |s: u64, n: u64, beta: f64| {
+            let p = s as f64 / n as f64;
+            let (mut lo, mut hi) = (p, 1.0);
+            for _ in 0..50 {
+                let mid = 0.5 * (lo + hi);
+                if n as f64 * bernoulli_kl(p, mid) <= beta {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            lo
+        };
+        for n in [1u64, 2, 3, 5, 10, 37, 100, 501, 2000, 100_000] {
+            for s in (0..=n).step_by((n as usize / 7).max(1)) {
+                for beta in [0.01, 0.7, 3.0, 9.5, 40.0] {
+                    let (fast, slow) = (kl_upper(s, n, beta), bisect(s, n, beta));
+                    assert!(
+                        (fast - slow).abs() < 1e-9 && fast >= slow - 1e-12,
+                        "s={s} n={n} beta={beta}: {fast} vs {slow}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]

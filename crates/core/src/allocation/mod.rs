@@ -1,8 +1,9 @@
 //! Adaptive allocation: which grasps the next perturbations evaluate, and
 //! when a run may stop.
 //!
-//! A run is cut into rounds of consecutive perturbations (`round` of them,
-//! a policy parameter). At the start of each round the [`Allocator`] looks at
+//! A run is cut into rounds of consecutive perturbations (`round` of them at
+//! first, each round `growth` times as long as the previous one: policy
+//! parameters). At the start of each round the [`Allocator`] looks at
 //! the per-grasp statistics folded so far, in `k` order, and decides either a
 //! grasp subset for the whole round (an [`Allocation`]) or to stop. Every
 //! grasp of the subset is evaluated on every perturbation of the round. The
@@ -202,6 +203,8 @@ pub struct Allocator {
     stale: Vec<bool>,
     /// Among the stale ones, those whose lower bound is already recomputed.
     lower_fresh: Vec<bool>,
+    /// Perturbations in the next round the policy decides.
+    next_round_length: u64,
 }
 
 impl Allocator {
@@ -214,7 +217,7 @@ impl Allocator {
         stop_rule: StopRule,
     ) -> Result<Allocator, AllocationError> {
         policy.validate().map_err(AllocationError::Policy)?;
-        let rounds = perturbations.div_ceil(u64::from(policy.round())).max(1);
+        let rounds = policy.rounds(perturbations);
         let beta = policy.separation().map_or(0.0, |(_, delta)| {
             (2.0 * grasps.max(1) as f64 * rounds as f64 / delta).ln()
         });
@@ -245,6 +248,7 @@ impl Allocator {
             upper_bound: vec![100.0; grasps],
             stale: vec![false; grasps],
             lower_fresh: vec![false; grasps],
+            next_round_length: u64::from(policy.round()).max(1),
         })
     }
 
@@ -309,7 +313,14 @@ impl Allocator {
                 Ok(grasps) => {
                     let k_end = match self.policy {
                         Policy::Fixed => self.limit,
-                        _ => (self.next_k + u64::from(self.policy.round())).min(self.limit),
+                        _ => {
+                            let length = self.next_round_length.min(self.budget_perturbations(
+                                grasps.as_ref().map_or(self.grasps, Vec::len),
+                            ));
+                            self.next_round_length =
+                                self.policy.next_round_length(self.next_round_length);
+                            (self.next_k + length).min(self.limit)
+                        }
                     };
                     self.allocations.push(Allocation {
                         round,
@@ -405,6 +416,19 @@ impl Allocator {
             allocations: self.allocations,
             convergence: self.convergence,
         }
+    }
+
+    /// The most perturbations of `width` grasps each that the evaluation
+    /// budget still allows, rounded up: a round is cut short there, so the
+    /// budget is overshot by less than one perturbation's evaluations
+    /// however long the rounds have grown.
+    fn budget_perturbations(&self, width: usize) -> u64 {
+        let Some(budget) = self.policy.budget() else {
+            return u64::MAX;
+        };
+        let allowed = budget * (self.limit * self.grasps as u64) as f64;
+        let left = (allowed - self.evaluations as f64).max(0.0);
+        ((left / width.max(1) as f64).ceil() as u64).max(1)
     }
 
     /// Recomputes the bounds of every grasp evaluated since they were last computed.

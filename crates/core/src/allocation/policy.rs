@@ -20,8 +20,13 @@ pub enum Policy {
         epsilon: f64,
         /// Probability that the bounds ever fail (the guarantee's risk).
         delta: f64,
-        /// Perturbations per round.
+        /// Perturbations in the first round.
         round: u32,
+        /// Each round is this many times as long as the previous one
+        /// (rounded up); 1 keeps every round at `round` perturbations.
+        /// Absent (runs recorded before it existed): 1.
+        #[serde(default = "constant_rounds")]
+        growth: f64,
     },
     /// LUCB with Chernoff (KL) bounds: each round evaluates the empirical best
     /// and the `arms - 1` other grasps with the highest upper bounds; stops
@@ -31,6 +36,8 @@ pub enum Policy {
         delta: f64,
         arms: u32,
         round: u32,
+        #[serde(default = "constant_rounds")]
+        growth: f64,
     },
     /// Beta-Bernoulli Thompson sampling: each round evaluates the `arms`
     /// grasps with the largest posterior draws.
@@ -41,6 +48,8 @@ pub enum Policy {
         epsilon: f64,
         delta: f64,
         round: u32,
+        #[serde(default = "constant_rounds")]
+        growth: f64,
     },
     /// KL-UCB: each round evaluates the `arms` grasps with the highest KL
     /// upper confidence index at level `ln t` (t: evaluations so far).
@@ -50,6 +59,8 @@ pub enum Policy {
         epsilon: f64,
         delta: f64,
         round: u32,
+        #[serde(default = "constant_rounds")]
+        growth: f64,
     },
     /// Gittins index for Beta-Bernoulli arms with discount `gamma`: each
     /// round evaluates the `arms` grasps with the highest indices.
@@ -60,6 +71,8 @@ pub enum Policy {
         epsilon: f64,
         delta: f64,
         round: u32,
+        #[serde(default = "constant_rounds")]
+        growth: f64,
     },
 }
 
@@ -70,6 +83,20 @@ pub struct PolicyParseError {
     pub text: String,
     pub reason: String,
 }
+
+/// The default `growth`: rounds of 5, 7, 9, 12, 15, ... perturbations, so a
+/// run of 500 has 14 decision points instead of 100 (each one a moment the
+/// workers wait for the aggregator), while the early rounds, where most
+/// grasps are told apart, stay short.
+pub const DEFAULT_GROWTH: f64 = 1.25;
+
+/// The `growth` of runs recorded before rounds could grow.
+fn constant_rounds() -> f64 {
+    1.0
+}
+
+/// The largest `growth` accepted.
+pub const MAX_GROWTH: f64 = 4.0;
 
 /// The policy names, for messages.
 pub const POLICY_NAMES: [&str; 6] = ["fixed", "prune", "lucb", "thompson", "ucb", "gittins"];
@@ -94,19 +121,21 @@ impl Policy {
 
     /// The policy `name` with its default parameters.
     pub fn with_defaults(name: &str) -> Option<Policy> {
-        let (epsilon, delta, round, budget) = (1.0, 0.05, 5, 0.1);
+        let (epsilon, delta, round, growth, budget) = (1.0, 0.05, 5, DEFAULT_GROWTH, 0.1);
         Some(match name {
             "fixed" => Policy::Fixed,
             "prune" => Policy::Prune {
                 epsilon,
                 delta,
                 round,
+                growth,
             },
             "lucb" => Policy::Lucb {
                 epsilon,
                 delta,
                 arms: 2,
                 round,
+                growth,
             },
             "thompson" => Policy::Thompson {
                 arms: 10,
@@ -114,6 +143,7 @@ impl Policy {
                 epsilon,
                 delta,
                 round,
+                growth,
             },
             "ucb" => Policy::Ucb {
                 arms: 10,
@@ -121,6 +151,7 @@ impl Policy {
                 epsilon,
                 delta,
                 round,
+                growth,
             },
             "gittins" => Policy::Gittins {
                 gamma: 0.9,
@@ -129,6 +160,7 @@ impl Policy {
                 epsilon,
                 delta,
                 round,
+                growth,
             },
             _ => return None,
         })
@@ -152,6 +184,38 @@ impl Policy {
             | Policy::Ucb { round, .. }
             | Policy::Gittins { round, .. } => round,
         }
+    }
+
+    /// How much longer each round is than the previous one (1 for `fixed`).
+    pub fn growth(&self) -> f64 {
+        match *self {
+            Policy::Fixed => 1.0,
+            Policy::Prune { growth, .. }
+            | Policy::Lucb { growth, .. }
+            | Policy::Thompson { growth, .. }
+            | Policy::Ucb { growth, .. }
+            | Policy::Gittins { growth, .. } => growth,
+        }
+    }
+
+    /// The length of the round after one of `length` perturbations:
+    /// `growth` times as long, rounded up (the `1e-9` keeps products such as
+    /// `10 * 1.1` that land a rounding error above a whole number on it).
+    pub fn next_round_length(&self, length: u64) -> u64 {
+        let grown = (length as f64 * self.growth() - 1e-9).ceil();
+        // `as` saturates; a round never needs to be longer than any run.
+        (grown as u64).max(length).max(1)
+    }
+
+    /// How many rounds a run of `perturbations` perturbations has at most.
+    pub fn rounds(&self, perturbations: u64) -> u64 {
+        let (mut covered, mut length, mut rounds) = (0u64, u64::from(self.round()).max(1), 0u64);
+        while covered < perturbations {
+            covered = covered.saturating_add(length);
+            length = self.next_round_length(length);
+            rounds += 1;
+        }
+        rounds.max(1)
     }
 
     /// `(epsilon, delta)` of the stopping test, if the policy has one.
@@ -195,6 +259,12 @@ impl Policy {
         }
         if self.round() == 0 {
             return Err("round must be at least 1 perturbation".into());
+        }
+        let growth = self.growth();
+        if !(1.0..=MAX_GROWTH).contains(&growth) {
+            return Err(format!(
+                "growth must lie in [1, {MAX_GROWTH}] (got {growth})"
+            ));
         }
         if let Some(budget) = self.budget()
             && !(budget > 0.0 && budget <= 1.0)
@@ -258,6 +328,14 @@ impl Policy {
                 "round",
             ) => *round = count()?,
             (
+                Policy::Prune { growth, .. }
+                | Policy::Lucb { growth, .. }
+                | Policy::Thompson { growth, .. }
+                | Policy::Ucb { growth, .. }
+                | Policy::Gittins { growth, .. },
+                "growth",
+            ) => *growth = number()?,
+            (
                 Policy::Lucb { arms, .. }
                 | Policy::Thompson { arms, .. }
                 | Policy::Ucb { arms, .. }
@@ -285,7 +363,7 @@ impl FromStr for Policy {
     /// ```
     /// use pushgrasp_core::allocation::Policy;
     /// let p: Policy = "gittins:gamma=0.8,arms=2".parse().unwrap();
-    /// assert_eq!(p.to_string(), "gittins:gamma=0.8,arms=2,budget=0.1,epsilon=1,delta=0.05,round=5");
+    /// assert_eq!(p.to_string(), "gittins:gamma=0.8,arms=2,budget=0.1,epsilon=1,delta=0.05,round=5,growth=1.25");
     /// assert_eq!(p.to_string().parse::<Policy>().unwrap(), p);
     /// assert!("ucb:gamma=0.9".parse::<Policy>().is_err());
     /// ```
@@ -324,15 +402,20 @@ impl fmt::Display for Policy {
                 epsilon,
                 delta,
                 round,
-            } => write!(f, "prune:epsilon={epsilon},delta={delta},round={round}"),
+                growth,
+            } => write!(
+                f,
+                "prune:epsilon={epsilon},delta={delta},round={round},growth={growth}"
+            ),
             Policy::Lucb {
                 epsilon,
                 delta,
                 arms,
                 round,
+                growth,
             } => write!(
                 f,
-                "lucb:epsilon={epsilon},delta={delta},arms={arms},round={round}"
+                "lucb:epsilon={epsilon},delta={delta},arms={arms},round={round},growth={growth}"
             ),
             Policy::Thompson {
                 arms,
@@ -340,9 +423,10 @@ impl fmt::Display for Policy {
                 epsilon,
                 delta,
                 round,
+                growth,
             } => write!(
                 f,
-                "thompson:arms={arms},budget={budget},epsilon={epsilon},delta={delta},round={round}"
+                "thompson:arms={arms},budget={budget},epsilon={epsilon},delta={delta},round={round},growth={growth}"
             ),
             Policy::Ucb {
                 arms,
@@ -350,9 +434,10 @@ impl fmt::Display for Policy {
                 epsilon,
                 delta,
                 round,
+                growth,
             } => write!(
                 f,
-                "ucb:arms={arms},budget={budget},epsilon={epsilon},delta={delta},round={round}"
+                "ucb:arms={arms},budget={budget},epsilon={epsilon},delta={delta},round={round},growth={growth}"
             ),
             Policy::Gittins {
                 gamma,
@@ -361,9 +446,10 @@ impl fmt::Display for Policy {
                 epsilon,
                 delta,
                 round,
+                growth,
             } => write!(
                 f,
-                "gittins:gamma={gamma},arms={arms},budget={budget},epsilon={epsilon},delta={delta},round={round}"
+                "gittins:gamma={gamma},arms={arms},budget={budget},epsilon={epsilon},delta={delta},round={round},growth={growth}"
             ),
         }
     }
@@ -394,6 +480,9 @@ mod tests {
             "fixed:round=3",
             "lucb:epsilon",
             "prune:epsilon=-1",
+            "lucb:growth=0.9",
+            "ucb:growth=5",
+            "gittins:growth=nan",
         ] {
             let e = bad.parse::<Policy>().unwrap_err();
             assert_eq!(e.text, bad);

@@ -27,15 +27,24 @@ fn probabilities() -> impl Strategy<Value = Vec<f64>> {
 }
 
 fn policies() -> impl Strategy<Value = Policy> {
-    (0..POLICY_NAMES.len(), 1u32..12, 0.0..3.0f64).prop_map(|(i, round, epsilon)| {
-        let p = Policy::with_defaults(POLICY_NAMES[i]).unwrap();
-        match p {
-            Policy::Fixed => p,
-            _ => format!("{}:round={round},epsilon={epsilon}", p.name())
+    (
+        0..POLICY_NAMES.len(),
+        1u32..12,
+        0.0..3.0f64,
+        prop_oneof![Just(1.0), 1.0..2.0f64],
+    )
+        .prop_map(|(i, round, epsilon, growth)| {
+            let p = Policy::with_defaults(POLICY_NAMES[i]).unwrap();
+            match p {
+                Policy::Fixed => p,
+                _ => format!(
+                    "{}:round={round},epsilon={epsilon},growth={growth}",
+                    p.name()
+                )
                 .parse()
                 .unwrap(),
-        }
-    })
+            }
+        })
 }
 
 /// The old fold (`QualityAccumulator` + `StopRule`) over the same rows.
@@ -124,6 +133,48 @@ proptest! {
         prop_assert_eq!(first.best, second.best);
         prop_assert_eq!(first.stop, second.stop);
     }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    #[test]
+    fn rounds_grow_by_their_factor_and_budgets_are_kept_to_one_perturbation(
+        p in probabilities(), seed in 0u64..1000, policy in policies(), n in 1u64..600,
+    ) {
+        let m = synthetic(&p, n as usize, seed);
+        let order = replication_order(n as usize, seed, 1);
+        let r = simulate(policy, &m, &order, n, seed, StopRule::Fixed).unwrap();
+        prop_assert!(r.allocations.len() as u64 <= policy.rounds(n));
+        if policy.is_fixed() {
+            return Ok(());
+        }
+        let mut length = u64::from(policy.round());
+        for a in &r.allocations {
+            let used = a.k_end - a.k_start;
+            // A round is its scheduled length, unless the run's end or the budget cuts it.
+            prop_assert!(used == length || a.k_end == n || policy.budget().is_some(), "{:?}", a);
+            prop_assert!(used <= length);
+            length = policy.next_round_length(length);
+        }
+        if let Some(budget) = policy.budget() {
+            let allowed = budget * r.fixed_evaluations as f64;
+            prop_assert!((r.evaluations as f64) < allowed + p.len() as f64, "{} of {allowed}", r.evaluations);
+        }
+    }
+}
+
+#[test]
+fn the_default_schedule_has_few_rounds() {
+    let policy = Policy::with_defaults("prune").unwrap();
+    let lengths: Vec<u64> = std::iter::successors(Some(5), |&l| Some(policy.next_round_length(l)))
+        .take(6)
+        .collect();
+    assert_eq!(lengths, [5, 7, 9, 12, 15, 19]);
+    assert_eq!(policy.rounds(500), 14);
+    let constant: Policy = "prune:growth=1".parse().unwrap();
+    assert_eq!(constant.rounds(500), 100);
+    assert_eq!(constant.next_round_length(5), 5);
 }
 
 #[test]
