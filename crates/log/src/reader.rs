@@ -629,6 +629,28 @@ fn plausible_chunk(bytes: &[u8], start: usize, limit: usize) -> bool {
 }
 
 /// Decompresses and CRC-checks one chunk record (prefix included) and returns its records.
+/// The body length a chunk record with `header` has: its fixed fields, the compression
+/// name and the records.
+fn chunk_body_len(header: &records::ChunkHeader) -> Option<u64> {
+    // start and end time, uncompressed size, CRC, the name's length prefix, the records'.
+    let fixed: u64 = 8 + 8 + 8 + 4 + 4 + 8;
+    fixed
+        .checked_add(header.compression.len() as u64)?
+        .checked_add(header.compressed_size)
+}
+
+/// Whether a chunk's `records` (compressed with `compression`) hold any data. A damaged
+/// header with an uncompressed size of 0 (and so no CRC check) would otherwise read as an
+/// empty chunk.
+fn holds_data(compression: &str, records: &[u8]) -> bool {
+    match compression {
+        "" => !records.is_empty(),
+        "zstd" => zstd::stream::decode_all(records).map_or(true, |data| !data.is_empty()),
+        // Other codecs: an empty frame is a few bytes; more is data.
+        _ => records.len() > 32,
+    }
+}
+
 fn decode_chunk(record: &[u8], limit: usize) -> std::result::Result<Vec<Record<'static>>, String> {
     guarded(|| decode_chunk_inner(record, limit))?.map_err(|e| e.to_string())
 }
@@ -1189,11 +1211,32 @@ impl<'a> State<'a> {
     }
 
     fn chunk(&mut self, f: &Framed<'_>) {
-        let compression = match parse(op::CHUNK, f.body) {
-            Ok(Record::Chunk { header, .. }) => header.compression,
-            Ok(_) | Err(_) => String::from("?"),
+        let (header, records) = match parse(op::CHUNK, f.body) {
+            Ok(Record::Chunk { header, data }) => (Some(header), data),
+            Ok(_) | Err(_) => (None, Default::default()),
         };
-        match decode_chunk(&self.bytes[f.start..f.end], self.limit) {
+        let compression = header
+            .as_ref()
+            .map_or_else(|| String::from("?"), |h| h.compression.clone());
+        // A chunk's fields must fill its record exactly. A damaged header can otherwise
+        // describe an empty, uncompressed chunk without a CRC, and its messages would be
+        // lost without a word.
+        let decoded = match &header {
+            Some(h) if chunk_body_len(h) != Some(f.body.len() as u64) => Err(format!(
+                "its header does not fit its record ({} bytes of records in a {}-byte record)",
+                h.compressed_size,
+                f.body.len()
+            )),
+            Some(h) if h.uncompressed_size == 0 && holds_data(&h.compression, &records) => {
+                Err(format!(
+                    "its header says it holds nothing, but its {} bytes of {} records do",
+                    records.len(),
+                    h.compression
+                ))
+            }
+            _ => decode_chunk(&self.bytes[f.start..f.end], self.limit),
+        };
+        match decoded {
             Ok(records) => {
                 self.pending_loss = None;
                 self.stats.chunks += 1;

@@ -464,3 +464,66 @@ fn stage_machines_on_random_event_sequences_never_panic_and_are_deterministic() 
         handled.get()
     );
 }
+
+/// The outcome of `verify` on the golden run with `damage` applied.
+fn verify_damaged(
+    damage: &[(usize, Mutation)],
+) -> Option<pushgrasp_pipeline::replay::VerifyReport> {
+    let corpus = corpus();
+    let tmp = tempfile::tempdir().unwrap();
+    let mut files: Vec<Vec<u8>> = corpus.files.iter().map(|(_, b)| b.clone()).collect();
+    for (i, m) in damage {
+        apply(m, &mut files[*i]);
+    }
+    for (bytes, (name, _)) in files.iter().zip(&corpus.files) {
+        std::fs::write(tmp.path().join(name), bytes).unwrap();
+    }
+    load_run(tmp.path()).ok().and_then(|run| verify(&run).ok())
+}
+
+/// Cases the long fuzz run found reported as a divergence (shrunk by proptest).
+#[test]
+fn damage_found_by_the_long_fuzz_run_is_not_a_divergence() {
+    let cases = [
+        vec![
+            (
+                4,
+                Mutation::Flip {
+                    at: 472139680535888779,
+                    mask: 2,
+                },
+            ),
+            (
+                4,
+                Mutation::Zero {
+                    at: 5466254900373220749,
+                    len: 44,
+                },
+            ),
+        ],
+        vec![
+            (
+                0,
+                Mutation::Zero {
+                    at: 202197279870137397,
+                    len: 11,
+                },
+            ),
+            (
+                0,
+                Mutation::Zero {
+                    at: 12398779769134685744,
+                    len: 21,
+                },
+            ),
+        ],
+    ];
+    for damage in cases {
+        let report = verify_damaged(&damage);
+        let outcome = report.as_ref().map(|r| r.outcome);
+        assert!(
+            outcome != Some(Outcome::Diverged),
+            "{damage:?}: {report:#?}"
+        );
+    }
+}

@@ -215,14 +215,11 @@ pub fn explanation_svg(
             ("stroke-width", sw(0.0045).into()),
         ],
     );
-    svg.leaf(
-        "line",
+    svg.line(
+        start,
+        end,
         &[
             ("id", "approach-line".into()),
-            ("x1", start.x.into()),
-            ("y1", start.y.into()),
-            ("x2", end.x.into()),
-            ("y2", end.y.into()),
             ("stroke", fixed::MUTED.hex().into()),
             ("stroke-width", sw(0.003).into()),
             (
@@ -259,14 +256,11 @@ pub fn explanation_svg(
         let lo = p.b1.min(p.b2).min(0.0).min(p.jaw_span.0) - 0.05 * d_max;
         let hi = p.b1.max(p.b2).max(p.edge_length).max(p.jaw_span.1) + 0.05 * d_max;
         let (l0, l1) = (at(lo), at(hi));
-        svg.leaf(
-            "line",
+        svg.line(
+            l0,
+            l1,
             &[
                 ("id", "edge-line".into()),
-                ("x1", l0.x.into()),
-                ("y1", l0.y.into()),
-                ("x2", l1.x.into()),
-                ("y2", l1.y.into()),
                 ("stroke", fixed::ALIGNED_EDGE.hex().into()),
                 ("stroke-width", sw(0.0022).into()),
                 (
@@ -293,14 +287,11 @@ pub fn explanation_svg(
             ),
         );
         let foot = at(p.g);
-        svg.leaf(
-            "line",
+        svg.line(
+            com,
+            foot,
             &[
                 ("id", "com-foot".into()),
-                ("x1", com.x.into()),
-                ("y1", com.y.into()),
-                ("x2", foot.x.into()),
-                ("y2", foot.y.into()),
                 ("stroke", fixed::INVERSE_CONE.hex().into()),
                 ("stroke-width", sw(0.002).into()),
                 (
@@ -335,14 +326,11 @@ pub fn explanation_svg(
         for (x, name, id) in [(p.b1, "b1", "label-b1"), (p.b2, "b2", "label-b2")] {
             let q = at(x);
             let tick = n * (0.02 * d_max);
-            svg.leaf(
-                "line",
+            svg.line(
+                q - tick,
+                q + tick,
                 &[
                     ("class", "cone-bound".into()),
-                    ("x1", (q - tick).x.into()),
-                    ("y1", (q - tick).y.into()),
-                    ("x2", (q + tick).x.into()),
-                    ("y2", (q + tick).y.into()),
                     ("stroke", fixed::INVERSE_CONE.hex().into()),
                     ("stroke-width", sw(0.004).into()),
                 ],
@@ -468,14 +456,11 @@ pub fn explanation_svg(
     }
     if let Some(c) = contact {
         let p = c.point;
-        svg.leaf(
-            "line",
+        svg.line(
+            p,
+            com,
             &[
                 ("id", "contact-com-line".into()),
-                ("x1", p.x.into()),
-                ("y1", p.y.into()),
-                ("x2", com.x.into()),
-                ("y2", com.y.into()),
                 ("stroke", fixed::TEXT.hex().into()),
                 ("stroke-width", sw(0.0022).into()),
                 (

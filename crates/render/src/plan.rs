@@ -310,26 +310,20 @@ pub fn plan_svg(model: &ObjectModel, report: &PlanReport, options: &PlanPicture)
         && let Some(&(a, b)) = segments.get(*best)
     {
         svg.open("g", &[("id", "gstar".into())]);
-        svg.leaf(
-            "line",
+        svg.line(
+            a,
+            b,
             &[
                 ("class", "gstar-approach-halo".into()),
-                ("x1", a.x.into()),
-                ("y1", a.y.into()),
-                ("x2", b.x.into()),
-                ("y2", b.y.into()),
                 ("stroke", "#ffffff".into()),
                 ("stroke-width", sw(0.02).into()),
             ],
         );
-        svg.leaf(
-            "line",
+        svg.line(
+            a,
+            b,
             &[
                 ("id", "gstar-approach".into()),
-                ("x1", a.x.into()),
-                ("y1", a.y.into()),
-                ("x2", b.x.into()),
-                ("y2", b.y.into()),
                 ("stroke", fixed::TEXT.hex().into()),
                 ("stroke-width", sw(0.011).into()),
             ],

@@ -149,6 +149,18 @@ impl SvgWriter {
         self.out.push_str("/>\n");
     }
 
+    /// A `<line>` from `from` to `to` (world units), then `attrs`.
+    pub fn line(&mut self, from: Point, to: Point, attrs: &[(&str, Value)]) {
+        let mut all = vec![
+            ("x1", Value::Num(from.x)),
+            ("y1", Value::Num(from.y)),
+            ("x2", Value::Num(to.x)),
+            ("y2", Value::Num(to.y)),
+        ];
+        all.extend(attrs.iter().cloned());
+        self.leaf("line", &all);
+    }
+
     /// Opens `<tag ...>`; close it with [`SvgWriter::close`].
     pub fn open(&mut self, tag: &'static str, attrs: &[(&str, Value)]) {
         self.indent();
