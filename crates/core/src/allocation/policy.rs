@@ -84,11 +84,11 @@ pub struct PolicyParseError {
     pub reason: String,
 }
 
-/// The default `growth`: rounds of 5, 7, 9, 12, 15, ... perturbations, so a
-/// run of 500 has 14 decision points instead of 100 (each one a moment the
-/// workers wait for the aggregator), while the early rounds, where most
-/// grasps are told apart, stay short.
-pub const DEFAULT_GROWTH: f64 = 1.25;
+/// The default `growth` of `prune`: rounds of 5, 7, 9, 12, 15, ...
+/// perturbations, so a run of 500 has 14 decision points instead of 100 (each
+/// one a moment the workers wait for the aggregator), while the early rounds,
+/// where most grasps are dropped, stay short.
+pub const PRUNE_GROWTH: f64 = 1.25;
 
 /// The `growth` of runs recorded before rounds could grow.
 fn constant_rounds() -> f64 {
@@ -121,7 +121,12 @@ impl Policy {
 
     /// The policy `name` with its default parameters.
     pub fn with_defaults(name: &str) -> Option<Policy> {
-        let (epsilon, delta, round, growth, budget) = (1.0, 0.05, 5, DEFAULT_GROWTH, 0.1);
+        let (epsilon, delta, round, budget) = (1.0, 0.05, 5, 0.1);
+        // Pruning loses nothing by deciding less often (it only drops grasps
+        // later); the bandits and LUCB choose which few grasps to sample next,
+        // and long late rounds lock them on the wrong few (see
+        // docs/algorithm.md), so they keep constant rounds by default.
+        let (growth, bandit_growth) = (PRUNE_GROWTH, 1.0);
         Some(match name {
             "fixed" => Policy::Fixed,
             "prune" => Policy::Prune {
@@ -135,7 +140,7 @@ impl Policy {
                 delta,
                 arms: 2,
                 round,
-                growth,
+                growth: bandit_growth,
             },
             "thompson" => Policy::Thompson {
                 arms: 10,
@@ -143,7 +148,7 @@ impl Policy {
                 epsilon,
                 delta,
                 round,
-                growth,
+                growth: bandit_growth,
             },
             "ucb" => Policy::Ucb {
                 arms: 10,
@@ -151,7 +156,7 @@ impl Policy {
                 epsilon,
                 delta,
                 round,
-                growth,
+                growth: bandit_growth,
             },
             "gittins" => Policy::Gittins {
                 gamma: 0.9,
@@ -160,7 +165,7 @@ impl Policy {
                 epsilon,
                 delta,
                 round,
-                growth,
+                growth: bandit_growth,
             },
             _ => return None,
         })
@@ -174,28 +179,27 @@ impl Policy {
             .collect()
     }
 
-    /// Perturbations per round (1 for `fixed`, which never changes its mind).
-    pub fn round(&self) -> u32 {
+    /// `(round, growth)`: the first round's length and how much longer each
+    /// later one is (`(1, 1)` for `fixed`, which never changes its mind).
+    fn schedule(&self) -> (u32, f64) {
         match *self {
-            Policy::Fixed => 1,
-            Policy::Prune { round, .. }
-            | Policy::Lucb { round, .. }
-            | Policy::Thompson { round, .. }
-            | Policy::Ucb { round, .. }
-            | Policy::Gittins { round, .. } => round,
+            Policy::Fixed => (1, 1.0),
+            Policy::Prune { round, growth, .. }
+            | Policy::Lucb { round, growth, .. }
+            | Policy::Thompson { round, growth, .. }
+            | Policy::Ucb { round, growth, .. }
+            | Policy::Gittins { round, growth, .. } => (round, growth),
         }
+    }
+
+    /// Perturbations in the first round (1 for `fixed`).
+    pub fn round(&self) -> u32 {
+        self.schedule().0
     }
 
     /// How much longer each round is than the previous one (1 for `fixed`).
     pub fn growth(&self) -> f64 {
-        match *self {
-            Policy::Fixed => 1.0,
-            Policy::Prune { growth, .. }
-            | Policy::Lucb { growth, .. }
-            | Policy::Thompson { growth, .. }
-            | Policy::Ucb { growth, .. }
-            | Policy::Gittins { growth, .. } => growth,
-        }
+        self.schedule().1
     }
 
     /// The length of the round after one of `length` perturbations:
@@ -363,7 +367,7 @@ impl FromStr for Policy {
     /// ```
     /// use pushgrasp_core::allocation::Policy;
     /// let p: Policy = "gittins:gamma=0.8,arms=2".parse().unwrap();
-    /// assert_eq!(p.to_string(), "gittins:gamma=0.8,arms=2,budget=0.1,epsilon=1,delta=0.05,round=5,growth=1.25");
+    /// assert_eq!(p.to_string(), "gittins:gamma=0.8,arms=2,budget=0.1,epsilon=1,delta=0.05,round=5,growth=1");
     /// assert_eq!(p.to_string().parse::<Policy>().unwrap(), p);
     /// assert!("ucb:gamma=0.9".parse::<Policy>().is_err());
     /// ```

@@ -172,6 +172,9 @@ fn the_default_schedule_has_few_rounds() {
         .collect();
     assert_eq!(lengths, [5, 7, 9, 12, 15, 19]);
     assert_eq!(policy.rounds(500), 14);
+    for name in ["lucb", "thompson", "ucb", "gittins"] {
+        assert_eq!(Policy::with_defaults(name).unwrap().growth(), 1.0, "{name}");
+    }
     let constant: Policy = "prune:growth=1".parse().unwrap();
     assert_eq!(constant.rounds(500), 100);
     assert_eq!(constant.next_round_length(5), 5);
