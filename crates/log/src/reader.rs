@@ -704,6 +704,8 @@ struct SummaryInfo {
     stats: Option<records::Statistics>,
     /// Offsets of the chunks, from the chunk indexes (sorted).
     chunk_starts: Vec<usize>,
+    /// Whether the footer had a summary CRC (and so the summary was checked).
+    crc_checked: bool,
 }
 
 fn parse_summary(bytes: &[u8], options: &ReadOptions) -> SummaryOutcome {
@@ -749,7 +751,8 @@ fn parse_summary(bytes: &[u8], options: &ReadOptions) -> SummaryOutcome {
             );
         }
     };
-    if footer.summary_crc != 0 {
+    let summary_crc_checked = footer.summary_crc != 0;
+    if summary_crc_checked {
         // CRC of everything from the summary start through the footer's
         // summary_offset_start field.
         let covered = &bytes[start..footer_pos + RECORD_PREFIX + 16];
@@ -766,6 +769,7 @@ fn parse_summary(bytes: &[u8], options: &ReadOptions) -> SummaryOutcome {
     }
     let mut info = SummaryInfo {
         start,
+        crc_checked: summary_crc_checked,
         ..SummaryInfo::default()
     };
     let mut pos = start;
@@ -877,6 +881,14 @@ impl<'a> State<'a> {
             kind,
             detail,
         });
+    }
+
+    /// Whether the file says it was written by this crate's writer, which always writes
+    /// chunk, data and summary CRCs: in such a file a CRC of 0 ("none") is damage.
+    fn written_here(&self) -> bool {
+        self.header
+            .as_ref()
+            .is_some_and(|h| h.library.starts_with("pushgrasp-log/"))
     }
 
     /// Records the problem that ends reading; the rest of the file is unreadable.
@@ -1227,6 +1239,9 @@ impl<'a> State<'a> {
                 h.compressed_size,
                 f.body.len()
             )),
+            Some(h) if h.uncompressed_crc == 0 && self.written_here() => Err(
+                "it has no CRC, which pushgrasp-log always writes: its header was damaged".into(),
+            ),
             Some(h) if h.uncompressed_size == 0 && holds_data(&h.compression, &records) => {
                 Err(format!(
                     "its header says it holds nothing, but its {} bytes of {} records do",
@@ -1258,6 +1273,15 @@ impl<'a> State<'a> {
     fn check_end(&mut self, data_end: Option<(usize, usize, u32)>, summary: SummaryOutcome) {
         let data_end_found = data_end.is_some();
         if let Some((offset, end, crc)) = data_end {
+            if crc == 0 && self.written_here() {
+                self.problem(
+                    offset,
+                    ProblemKind::BadRecord,
+                    "the data end has no CRC, which pushgrasp-log always writes: the record was \
+                     damaged and the data section could not be checked"
+                        .into(),
+                );
+            }
             if crc != 0 {
                 let calculated = crc32fast::hash(&self.bytes[..offset]);
                 self.data_crc_verified = calculated == crc;
@@ -1268,6 +1292,18 @@ impl<'a> State<'a> {
                         format!("saved {crc:08x}, calculated {calculated:08x}"),
                     );
                 }
+            }
+            if let SummaryOutcome::Present(s) = &summary
+                && !s.crc_checked
+                && self.written_here()
+            {
+                self.problem(
+                    s.start,
+                    ProblemKind::BadSummary,
+                    "the footer has no summary CRC, which pushgrasp-log always writes: the footer \
+                     was damaged and the summary could not be checked"
+                        .into(),
+                );
             }
             if let SummaryOutcome::Present(s) = &summary
                 && s.start != end

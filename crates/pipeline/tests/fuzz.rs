@@ -481,10 +481,17 @@ fn verify_damaged(
     load_run(tmp.path()).ok().and_then(|run| verify(&run).ok())
 }
 
-/// Cases the long fuzz run found reported as a divergence (shrunk by proptest).
+/// Cases the long fuzz run found reported as a divergence or as complete (shrunk by proptest).
 #[test]
 fn damage_found_by_the_long_fuzz_run_is_not_a_divergence() {
     let cases = [
+        vec![(
+            3,
+            Mutation::Zero {
+                at: 6438988146723875505,
+                len: 9,
+            },
+        )],
         vec![
             (
                 4,
@@ -522,7 +529,7 @@ fn damage_found_by_the_long_fuzz_run_is_not_a_divergence() {
         let report = verify_damaged(&damage);
         let outcome = report.as_ref().map(|r| r.outcome);
         assert!(
-            outcome != Some(Outcome::Diverged),
+            !matches!(outcome, Some(Outcome::Diverged | Outcome::Complete)),
             "{damage:?}: {report:#?}"
         );
     }
