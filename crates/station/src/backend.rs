@@ -1,8 +1,7 @@
-//! What the station runs its requests on: a [`Mode`] of the one run API plus what
-//! `station status` and `/healthz` show about it.
+//! What the station runs its requests on.
 
 use pushgrasp_events::Progress;
-use pushgrasp_run::{Finished, Mode, Run, RunFailure, WarmHandle};
+use pushgrasp_run::{Finished, Mode, Run, RunFailure};
 
 /// Why a backend did not run a request.
 #[derive(Debug, thiserror::Error)]
@@ -10,6 +9,9 @@ use pushgrasp_run::{Finished, Mode, Run, RunFailure, WarmHandle};
 pub enum BackendError {
     #[error(transparent)]
     Run(#[from] RunFailure),
+    /// The backend no longer runs anything (it was shut down, or its stages are gone).
+    #[error("{0}")]
+    Unavailable(String),
 }
 
 /// The stages a station's runs go through. The station calls [`Backend::execute`] for one
@@ -29,14 +31,13 @@ pub trait Backend: Send + Sync {
     /// Runs `run` (whose `mode` is [`Backend::mode`]) to its result.
     ///
     /// # Errors
-    /// The run's failure ([`RunFailure::Cancelled`] when `run.cancel` was set).
+    /// The run's failure ([`RunFailure::Cancelled`] when `run.cancel` was set), or
+    /// [`BackendError::Unavailable`].
     fn execute(
         &self,
         run: &Run,
         on_progress: &mut dyn FnMut(&Progress),
-    ) -> Result<Finished, BackendError> {
-        Ok(run.execute(on_progress)?)
-    }
+    ) -> Result<Finished, BackendError>;
 
     /// Stage processes restarted so far.
     fn restarts(&self) -> u64 {
@@ -48,9 +49,9 @@ pub trait Backend: Send + Sync {
         Vec::new()
     }
 
-    /// Why the backend cannot take the next run, if it cannot.
-    fn problem(&self) -> Option<String> {
-        None
+    /// Whether the backend can take the next run.
+    fn healthy(&self) -> bool {
+        true
     }
 
     /// Stops whatever the backend keeps running between requests.
@@ -58,7 +59,7 @@ pub trait Backend: Send + Sync {
 }
 
 /// Every run on threads of the station's own process ([`Mode::InProcess`]): nothing stays up
-/// between requests, so there is nothing to restart. For debugging.
+/// between requests, so there is nothing to restart.
 #[derive(Debug, Default)]
 pub struct InProcessBackend;
 
@@ -70,57 +71,12 @@ impl Backend for InProcessBackend {
     fn mode(&self) -> Mode {
         Mode::InProcess
     }
-}
 
-/// Every run on stage processes started once ([`Mode::Station`]): a dead worker is
-/// restarted during the run, a dead contour, perturb or aggregate process fails the run in
-/// flight and is restarted for the next one.
-#[derive(Debug)]
-pub struct WarmBackend {
-    warm: WarmHandle,
-}
-
-impl WarmBackend {
-    /// The backend of a started warm pipeline.
-    pub fn new(warm: WarmHandle) -> WarmBackend {
-        WarmBackend { warm }
-    }
-}
-
-impl Backend for WarmBackend {
-    fn name(&self) -> &'static str {
-        "warm"
-    }
-
-    fn mode(&self) -> Mode {
-        Mode::Station(self.warm.clone())
-    }
-
-    fn restarts(&self) -> u64 {
-        self.warm.health().restarts
-    }
-
-    fn processes(&self) -> Vec<(String, u32)> {
-        self.warm.pids()
-    }
-
-    fn problem(&self) -> Option<String> {
-        self.warm.health().failed
-    }
-
-    fn shutdown(&self) {
-        match self.warm.shutdown() {
-            Ok(left) if left.is_empty() => {}
-            Ok(left) => crate::event(
-                "leftovers",
-                serde_json::json!({
-                    "shared_memory_files": left.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
-                }),
-            ),
-            Err(e) => crate::event(
-                "shutdown_error",
-                serde_json::json!({ "message": e.to_string() }),
-            ),
-        }
+    fn execute(
+        &self,
+        run: &Run,
+        on_progress: &mut dyn FnMut(&Progress),
+    ) -> Result<Finished, BackendError> {
+        Ok(run.execute(on_progress)?)
     }
 }

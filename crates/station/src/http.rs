@@ -240,13 +240,10 @@ async fn status(State(station): State<Station>) -> Response {
 }
 
 async fn healthz(State(station): State<Station>) -> Response {
-    match station.problem() {
-        None => (StatusCode::OK, "ok\n").into_response(),
-        Some(why) => (
-            StatusCode::SERVICE_UNAVAILABLE,
-            format!("unavailable: {why}\n"),
-        )
-            .into_response(),
+    if station.healthy() {
+        (StatusCode::OK, "ok\n").into_response()
+    } else {
+        (StatusCode::SERVICE_UNAVAILABLE, "unavailable\n").into_response()
     }
 }
 
