@@ -628,7 +628,6 @@ fn plausible_chunk(bytes: &[u8], start: usize, limit: usize) -> bool {
     }
 }
 
-/// Decompresses and CRC-checks one chunk record (prefix included) and returns its records.
 /// The body length a chunk record with `header` has: its fixed fields, the compression
 /// name and the records.
 fn chunk_body_len(header: &records::ChunkHeader) -> Option<u64> {
@@ -639,18 +638,7 @@ fn chunk_body_len(header: &records::ChunkHeader) -> Option<u64> {
         .checked_add(header.compressed_size)
 }
 
-/// Whether a chunk's `records` (compressed with `compression`) hold any data. A damaged
-/// header with an uncompressed size of 0 (and so no CRC check) would otherwise read as an
-/// empty chunk.
-fn holds_data(compression: &str, records: &[u8]) -> bool {
-    match compression {
-        "" => !records.is_empty(),
-        "zstd" => zstd::stream::decode_all(records).map_or(true, |data| !data.is_empty()),
-        // Other codecs: an empty frame is a few bytes; more is data.
-        _ => records.len() > 32,
-    }
-}
-
+/// Decompresses and CRC-checks one chunk record (prefix included) and returns its records.
 fn decode_chunk(record: &[u8], limit: usize) -> std::result::Result<Vec<Record<'static>>, String> {
     guarded(|| decode_chunk_inner(record, limit))?.map_err(|e| e.to_string())
 }
@@ -1223,16 +1211,16 @@ impl<'a> State<'a> {
     }
 
     fn chunk(&mut self, f: &Framed<'_>) {
-        let (header, records) = match parse(op::CHUNK, f.body) {
-            Ok(Record::Chunk { header, data }) => (Some(header), data),
-            Ok(_) | Err(_) => (None, Default::default()),
+        let header = match parse(op::CHUNK, f.body) {
+            Ok(Record::Chunk { header, .. }) => Some(header),
+            Ok(_) | Err(_) => None,
         };
         let compression = header
             .as_ref()
             .map_or_else(|| String::from("?"), |h| h.compression.clone());
-        // A chunk's fields must fill its record exactly. A damaged header can otherwise
-        // describe an empty, uncompressed chunk without a CRC, and its messages would be
-        // lost without a word.
+        // A chunk's fields must fill its record exactly, and our writer always sets its CRC.
+        // A damaged header can otherwise describe an empty chunk without a CRC, and its
+        // messages would be lost without a word.
         let decoded = match &header {
             Some(h) if chunk_body_len(h) != Some(f.body.len() as u64) => Err(format!(
                 "its header does not fit its record ({} bytes of records in a {}-byte record)",
@@ -1242,13 +1230,6 @@ impl<'a> State<'a> {
             Some(h) if h.uncompressed_crc == 0 && self.written_here() => Err(
                 "it has no CRC, which pushgrasp-log always writes: its header was damaged".into(),
             ),
-            Some(h) if h.uncompressed_size == 0 && holds_data(&h.compression, &records) => {
-                Err(format!(
-                    "its header says it holds nothing, but its {} bytes of {} records do",
-                    records.len(),
-                    h.compression
-                ))
-            }
             _ => decode_chunk(&self.bytes[f.start..f.end], self.limit),
         };
         match decoded {

@@ -525,11 +525,11 @@ pub fn now_ns() -> Result<u64> {
 /// log of every run registers the same embedded schemas, and parsing them again for each
 /// file was a sixth of the instructions of a short recorded run.
 pub(crate) fn check_json_schema(name: &str, schema: &[u8]) -> Result<()> {
-    static CHECKED: std::sync::OnceLock<std::sync::Mutex<std::collections::HashSet<Vec<u8>>>> =
-        std::sync::OnceLock::new();
+    use std::collections::HashSet;
+    use std::sync::{Mutex, OnceLock};
+    static CHECKED: OnceLock<Mutex<HashSet<Vec<u8>>>> = OnceLock::new();
     let checked = CHECKED.get_or_init(Default::default);
-    let known = |set: &std::collections::HashSet<Vec<u8>>| set.contains(schema);
-    if checked.lock().map(|set| known(&set)).unwrap_or(false) {
+    if checked.lock().is_ok_and(|set| set.contains(schema)) {
         return Ok(());
     }
     serde_json::from_slice::<serde::de::IgnoredAny>(schema).map_err(|e| Error::InvalidSchema {
