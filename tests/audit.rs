@@ -75,6 +75,23 @@ fn chunks(path: &Path) -> Vec<(usize, usize)> {
     out
 }
 
+/// The number of messages the message-index records right after the chunk at
+/// `chunk_start` list: how many messages that chunk holds.
+fn messages_indexed_after(path: &Path, chunk_start: usize) -> u64 {
+    let b = std::fs::read(path).unwrap();
+    let record_len = |pos: usize| u64::from_le_bytes(b[pos + 1..pos + 9].try_into().unwrap());
+    let mut pos = chunk_start + 9 + record_len(chunk_start) as usize;
+    let mut messages = 0;
+    // A message index: opcode 0x07, length, channel id (u16), then an array
+    // (u32 byte length) of (log time, offset) pairs of 16 bytes each.
+    while b[pos] == 0x07 {
+        let array_bytes = u32::from_le_bytes(b[pos + 11..pos + 15].try_into().unwrap());
+        messages += u64::from(array_bytes) / 16;
+        pos += 9 + record_len(pos) as usize;
+    }
+    messages
+}
+
 fn stage<'a>(report: &'a serde_json::Value, label: &str) -> &'a serde_json::Value {
     report["stages"]
         .as_array()
@@ -184,6 +201,8 @@ fn a_damaged_length_field_resumes_reading_at_the_next_chunk() {
     let chunks = chunks(&victim);
     assert!(chunks.len() >= 3, "{chunks:?}");
     let (second, _) = chunks[1];
+    let in_second_chunk = messages_indexed_after(&victim, second);
+    assert!(in_second_chunk > 0);
     // The record length of the second chunk becomes garbage.
     edit(&victim, |b| b[second + 3..second + 9].fill(0x7f));
     let info = pushgrasp(&["log", "info", victim.to_str().unwrap(), "--json"]);
@@ -193,8 +212,10 @@ fn a_damaged_length_field_resumes_reading_at_the_next_chunk() {
     let read = status["recovered_messages"].as_u64().unwrap();
     let lost = status["lost_messages"].as_u64().unwrap();
     assert_eq!(lost, expected - read, "{status}");
-    // Only one chunk's worth is lost; the chunks after the damage are read.
-    assert!(read > expected / 2, "{status}");
+    // Exactly the damaged chunk's messages are lost; every other chunk, the ones
+    // after the damage included, is read. (How many messages a chunk holds
+    // depends on timing, so the count comes from the file itself.)
+    assert_eq!(lost, in_second_chunk, "{status}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
