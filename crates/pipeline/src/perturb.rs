@@ -211,8 +211,14 @@ impl PerturbStage {
     }
 
     /// Everything handed out, reported back and confirmed folded.
+    /// Every perturbation of the run is issued and accounted for. Never before the model:
+    /// until it comes the run's size is unknown, and a worker that asks first (it may get
+    /// the model sooner) must be parked, not told that the work is done.
     fn all_settled(&self) -> bool {
-        self.all_issued() && self.outstanding.is_empty() && self.reported.is_empty()
+        self.model.is_some()
+            && self.all_issued()
+            && self.outstanding.is_empty()
+            && self.reported.is_empty()
     }
 
     /// Forgets reported leases the aggregator has folded.
@@ -351,7 +357,7 @@ impl StageMachine for PerturbStage {
                 self.confirm();
                 match self.issue(*worker) {
                     Some(batch) => out.push(batch),
-                    None if self.all_settled() && self.model.is_some() => {
+                    None if self.all_settled() => {
                         out.push(Event::WorkIdle(WorkIdle {
                             worker: *worker,
                             done: true,

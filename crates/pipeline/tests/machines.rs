@@ -80,6 +80,24 @@ fn requeued(out: &[Event]) -> Vec<LeaseRequeued> {
 }
 
 #[test]
+fn a_work_request_before_the_model_is_parked_and_served_when_the_model_comes() {
+    // Over shared memory a worker may see the model before the perturb stage does.
+    let mut stage = PerturbStage::new(PerturbConfig {
+        batch_size: 3,
+        lease_timeout_ms: TIMEOUT_MS,
+        workers: 1,
+    });
+    let mut worker = Sender::new(Stage::Worker);
+    let out = worker.send(&mut stage, request_work(0, vec![]));
+    assert!(
+        out.is_empty(),
+        "no work and no 'done' before the model: {out:?}"
+    );
+    let out = Sender::new(Stage::Contour).send(&mut stage, Event::ObjectModel(model_event().1));
+    assert_eq!(batch(&out).k_start, 0, "{out:?}");
+}
+
+#[test]
 fn a_lease_past_its_timeout_is_issued_again_with_the_next_attempt_number() {
     let (mut perturb, mut workers) = perturb_with_model();
     let mut clock = Sender::new(Stage::Perturb);
