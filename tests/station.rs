@@ -132,9 +132,17 @@ impl Drop for StationProcess {
     }
 }
 
+/// Neither the station's domain nor that of its stage processes left anything behind.
 fn assert_no_leftovers(name: &str) {
-    let cfg = pushgrasp_station::ipc::station_ipc_config(name).unwrap();
-    let left = pushgrasp_ipc::leftover_files(&cfg).unwrap();
+    let station = pushgrasp_station::ipc::station_ipc_config(name).unwrap();
+    let stages = pushgrasp_ipc::IpcConfig::new(pushgrasp_station::ipc::warm_prefix(name).unwrap());
+    for cfg in [station, stages] {
+        assert_domain_clean(&cfg);
+    }
+}
+
+fn assert_domain_clean(cfg: &pushgrasp_ipc::IpcConfig) {
+    let left = pushgrasp_ipc::leftover_files(cfg).unwrap();
     assert!(left.is_empty(), "files left behind: {left:?}");
     let prefix = cfg.prefix().to_string();
     for dir in [PathBuf::from("/dev/shm"), pushgrasp_ipc::default_root()] {
@@ -156,19 +164,12 @@ fn assert_no_leftovers(name: &str) {
 /// A `plan --json` document without what may differ between runs (timings, run id and
 /// directory, thread count) and without the station block.
 fn comparable(document: &str) -> String {
-    let mut doc: serde_json::Value = serde_json::from_str(document).unwrap();
-    let obj = doc.as_object_mut().unwrap();
-    for key in [
-        "elapsed_s",
-        "evaluations_per_second",
-        "run_id",
-        "run_dir",
-        "station",
-    ] {
-        obj.remove(key);
-    }
-    obj["params"].as_object_mut().unwrap().remove("threads");
-    serde_json::to_string(&doc).unwrap()
+    let document: serde_json::Value = serde_json::from_str(document).unwrap();
+    assert!(
+        document["params"].is_object(),
+        "not a plan document: {document}"
+    );
+    serde_json::to_string(&pushgrasp_station::wire::comparable_result(document)).unwrap()
 }
 
 fn stdout_of(o: &Output) -> String {
@@ -207,6 +208,22 @@ fn part_and_flags(dir: &Path) -> Vec<String> {
     .iter()
     .map(|s| s.to_string())
     .collect()
+}
+
+/// What `plan --json --in-process` prints for `flags`.
+fn plan_json(flags: &[String]) -> String {
+    stdout_of(&pushgrasp(&with(
+        &["plan", "--json", "--in-process"],
+        flags,
+    )))
+}
+
+/// What `request --json --station NAME` prints for `flags`.
+fn request_json(name: &str, flags: &[String]) -> String {
+    stdout_of(&pushgrasp(&with(
+        &["request", "--json", "--station", name],
+        flags,
+    )))
 }
 
 fn with<'a>(base: &'a [&'a str], flags: &'a [String]) -> Vec<&'a str> {
@@ -269,22 +286,13 @@ fn an_iceoryx2_request_equals_plan_json_and_a_repeat_comes_from_the_cache() {
     let dir = temp_dir("ipc");
     let flags = part_and_flags(&dir);
     let station = StationProcess::start("ipc", &[]);
-    let plan = stdout_of(&pushgrasp(&with(
-        &["plan", "--json", "--in-process"],
-        &flags,
-    )));
-    let request = stdout_of(&pushgrasp(&with(
-        &["request", "--json", "--station", &station.name],
-        &flags,
-    )));
+    let plan = plan_json(&flags);
+    let request = request_json(&station.name, &flags);
     assert_eq!(comparable(&request), comparable(&plan));
     let first: serde_json::Value = serde_json::from_str(&request).unwrap();
     assert_eq!(first["station"]["cached"], false);
     // The same part, parameters and seed again: from the cache, the same result.
-    let again = stdout_of(&pushgrasp(&with(
-        &["request", "--json", "--station", &station.name],
-        &flags,
-    )));
+    let again = request_json(&station.name, &flags);
     let second: serde_json::Value = serde_json::from_str(&again).unwrap();
     assert_eq!(second["station"]["cached"], true);
     assert_eq!(second["station"]["run_id"], first["station"]["run_id"]);
@@ -316,10 +324,7 @@ fn an_http_request_equals_plan_json_and_its_run_can_be_fetched() {
     let dir = temp_dir("http");
     let flags = part_and_flags(&dir);
     let station = StationProcess::start("http", &["--http", "127.0.0.1:0"]);
-    let plan = stdout_of(&pushgrasp(&with(
-        &["plan", "--json", "--in-process"],
-        &flags,
-    )));
+    let plan = plan_json(&flags);
     let request = stdout_of(&pushgrasp(&with(
         &["request", "--json", "--url", station.url()],
         &flags,
@@ -520,8 +525,10 @@ fn a_full_queue_answers_busy_at_once_and_cancel_ends_queued_and_running_requests
 }
 
 #[test]
-fn a_deadline_answers_the_best_result_so_far_marked_as_such() {
-    let station = StationProcess::start("deadline", &[]);
+fn a_deadline_answers_the_best_result_so_far_marked_as_such_and_it_replays() {
+    let dir = temp_dir("deadline");
+    let runs = dir.join("runs");
+    let station = StationProcess::start("deadline", &["--record", runs.to_str().unwrap()]);
     let start = Instant::now();
     let o = pushgrasp(&[
         "request",
@@ -541,10 +548,21 @@ fn a_deadline_answers_the_best_result_so_far_marked_as_such() {
         "{:?}",
         start.elapsed()
     );
+    // The normal plan document of what was folded by the deadline.
     assert_eq!(answer["station"]["deadline_hit"], true, "{answer}");
-    assert_eq!(answer["stopped_by"], "deadline");
     let done = answer["perturbations"].as_u64().unwrap();
     assert!(done < 2_000_000, "{answer}");
+    assert!(answer["best"].is_object(), "{answer}");
+    assert_eq!(answer["params"]["perturbations"], 2_000_000, "{answer}");
+    // Recorded as stopped by the deadline, and the recording replays exactly.
+    let run_dir = answer["station"]["run_dir"].as_str().unwrap();
+    let o = pushgrasp(&["replay", run_dir, "--verify"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let answered = station.events_of("answered");
+    assert!(
+        answered.iter().any(|e| e["data"]["outcome"] == "deadline"),
+        "{answered:?}"
+    );
     assert_eq!(station.terminate(), 143);
 }
 
@@ -688,5 +706,196 @@ fn the_python_client_gets_the_same_answer_as_plan() {
         "30",
     ]));
     assert_eq!(comparable(&answer), comparable(&plan));
+    assert_eq!(station.terminate(), 143);
+}
+
+/// `station status --json` of a running station.
+fn status_of(name: &str) -> serde_json::Value {
+    serde_json::from_str(&stdout_of(&pushgrasp(&[
+        "station", "status", "--name", name, "--json",
+    ])))
+    .unwrap()
+}
+
+/// The pid of the station's stage process `label` (`perturb`, `worker-0`, ...).
+fn stage_pid(name: &str, label: &str) -> u32 {
+    let status = status_of(name);
+    let processes = status["processes"].as_array().unwrap();
+    let found = processes.iter().find(|p| p["name"] == label);
+    found.unwrap_or_else(|| panic!("no {label} in {status}"))["pid"]
+        .as_u64()
+        .unwrap() as u32
+}
+
+fn sigkill(pid: u32) {
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(pid as i32),
+        nix::sys::signal::Signal::SIGKILL,
+    )
+    .unwrap();
+}
+
+fn metric(url: &str, name: &str) -> f64 {
+    let (_, _, text) = http_json("GET", &format!("{url}/metrics"), None);
+    let text = text.as_str().unwrap().to_string();
+    text.lines()
+        .find_map(|l| l.strip_prefix(name)?.strip_prefix(' '))
+        .unwrap_or_else(|| panic!("no {name} in {text}"))
+        .trim()
+        .parse()
+        .unwrap()
+}
+
+#[test]
+fn the_station_runs_on_warm_stage_processes_that_stay_up() {
+    let station = StationProcess::start("warm", &["--workers", "2"]);
+    let status = status_of(&station.name);
+    assert_eq!(status["backend"], "warm", "{status}");
+    let names: Vec<&str> = status["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["name"].as_str().unwrap())
+        .collect();
+    for label in ["contour", "perturb", "aggregate", "worker-0", "worker-1"] {
+        assert!(names.contains(&label), "{status}");
+    }
+    let before = stage_pid(&station.name, "aggregate");
+    for seed in ["1", "2"] {
+        let o = pushgrasp(&[
+            "request",
+            "--station",
+            &station.name,
+            "-n",
+            "10",
+            "--seed",
+            seed,
+        ]);
+        stdout_of(&o);
+    }
+    assert_eq!(stage_pid(&station.name, "aggregate"), before);
+    assert_eq!(status_of(&station.name)["restarts"], 0);
+    assert_eq!(station.terminate(), 143);
+}
+
+#[test]
+fn a_worker_killed_during_a_request_is_restarted_and_the_answer_is_unchanged() {
+    let station = StationProcess::start("wkill", &["--workers", "2", "--http", "127.0.0.1:0"]);
+    let flags: Vec<String> = ["--shape", "l_bracket", "-n", "20000", "--seed", "5"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    let plan = plan_json(&flags);
+    let victim = stage_pid(&station.name, "worker-0");
+    let name = station.name.clone();
+    let request = {
+        let flags = flags.clone();
+        std::thread::spawn(move || {
+            pushgrasp(&with(
+                &[
+                    "request",
+                    "--json",
+                    "--request-id",
+                    "wk-1",
+                    "--station",
+                    &name,
+                ],
+                &flags,
+            ))
+        })
+    };
+    wait_for("the request to run", || {
+        status_of(&station.name)["running"] == "wk-1"
+    });
+    std::thread::sleep(Duration::from_millis(100));
+    sigkill(victim);
+    let answer = stdout_of(&request.join().unwrap());
+    assert_eq!(comparable(&answer), comparable(&plan));
+    // The restart happened during this request: its event names it.
+    let restarts = station.events_of("restart");
+    assert!(
+        restarts.iter().any(|e| e["data"]["request_id"] == "wk-1"),
+        "the worker was not replaced during the request: {restarts:?}"
+    );
+    assert!(status_of(&station.name)["restarts"].as_u64().unwrap() >= 1);
+    assert!(metric(station.url(), "pushgrasp_station_restarts") >= 1.0);
+    assert_ne!(stage_pid(&station.name, "worker-0"), victim);
+    assert_eq!(station.terminate(), 143);
+}
+
+#[test]
+fn perturb_killed_between_requests_the_next_request_is_served_identically() {
+    let dir = temp_dir("pkill");
+    let flags = part_and_flags(&dir);
+    let station = StationProcess::start("pkill", &["--workers", "2", "--cache", "0"]);
+    let plan = plan_json(&flags);
+    let ask = || request_json(&station.name, &flags);
+    assert_eq!(comparable(&ask()), comparable(&plan));
+    let victim = stage_pid(&station.name, "perturb");
+    sigkill(victim);
+    assert_eq!(comparable(&ask()), comparable(&plan));
+    assert_ne!(stage_pid(&station.name, "perturb"), victim);
+    assert!(status_of(&station.name)["restarts"].as_u64().unwrap() >= 1);
+    assert_eq!(station.terminate(), 143);
+}
+
+#[test]
+fn past_its_restart_limit_the_station_reports_unhealthy_with_the_reason() {
+    let station =
+        StationProcess::start("limit", &["--restart-limit", "1", "--http", "127.0.0.1:0"]);
+    let url = station.url().to_string();
+    for _ in 0..2 {
+        let victim = stage_pid(&station.name, "perturb");
+        sigkill(victim);
+        wait_for("the perturb stage to be replaced or given up", || {
+            let status = status_of(&station.name);
+            !status["problem"].is_null()
+                || status["processes"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .any(|p| p["name"] == "perturb" && p["pid"] != victim)
+        });
+    }
+    let (status, _, body) = http_json("GET", &format!("{url}/healthz"), None);
+    assert_eq!(status, 503, "{body}");
+    assert!(body.as_str().unwrap().contains("restarts"), "{body}");
+    // A request is answered with the reason, not left hanging.
+    let o = pushgrasp(&["request", "--station", &station.name, "-n", "5"]);
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("restarts"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert_eq!(station.terminate(), 143);
+}
+
+#[test]
+fn an_adaptive_request_equals_plan_with_the_same_policy() {
+    let station = StationProcess::start("policy", &["--workers", "2"]);
+    let flags: Vec<String> = [
+        "--shape",
+        "plug",
+        "-n",
+        "200",
+        "--seed",
+        "3",
+        "--policy",
+        "prune:delta=0.1",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let plan = plan_json(&flags);
+    let request = request_json(&station.name, &flags);
+    assert_eq!(comparable(&request), comparable(&plan));
+    let answer: serde_json::Value = serde_json::from_str(&request).unwrap();
+    assert!(answer["allocation"].is_object(), "{answer}");
+    let used = answer["evaluations"].as_u64().unwrap();
+    assert!(
+        used < answer["fixed_evaluations"].as_u64().unwrap(),
+        "{answer}"
+    );
     assert_eq!(station.terminate(), 143);
 }

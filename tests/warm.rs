@@ -11,7 +11,7 @@ use pushgrasp_core::{PlanParams, Point};
 use pushgrasp_events::{PlanRequest, RunInfo, ShapeInput, StopReason};
 use pushgrasp_ipc::Prefix;
 use pushgrasp_pipeline::replay::{load_run, verify};
-use pushgrasp_run::{Mode, Run, RunFailure, WarmConfig, WarmPipeline};
+use pushgrasp_run::{Mode, Run, RunFailure, WarmConfig, WarmHandle, WarmPipeline};
 
 fn temp_dir(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("pushgrasp-warm-{name}-{}", std::process::id()));
@@ -205,21 +205,28 @@ fn perturb_killed_between_runs_the_next_run_is_served() {
 }
 
 #[test]
-fn perturb_killed_during_a_run_fails_that_run_only() {
+fn perturb_killed_during_a_run_is_retried_once_with_the_same_result() {
+    let dir = temp_dir("perturb-kill-run");
     let mut pipeline = start("pkill-run", 1);
     let request = request("l_bracket", params(4, 3000));
     let victim = pid_of(&pipeline, "perturb");
-    let doomed = run("perturb-dies", request, 1);
+    let mut doomed = run("perturb-dies", request.clone(), 1);
+    doomed.record_dir = Some(dir.clone());
     let mut killed = false;
-    let error = pipeline
+    let finished = pipeline
         .execute(&doomed, |_| {
             if !killed {
                 kill(victim);
                 killed = true;
             }
         })
-        .unwrap_err();
-    assert!(error.to_string().contains("perturb"), "{error}");
+        .unwrap();
+    assert!(killed);
+    assert_eq!(finished.result.report, direct(&request));
+    // The retry's recording, complete, replaced the failed attempt's.
+    assert_replays(finished.run_dir.as_deref().unwrap());
+    assert_ne!(pid_of(&pipeline, "perturb"), victim);
+    assert!(pipeline.health().restarts >= 1);
     let (next, request) = request_run("after-perturb-died", 1);
     assert_eq!(
         pipeline.execute(&next, |_| {}).unwrap().result.report,
@@ -316,4 +323,43 @@ fn a_deadline_ends_the_run_with_the_result_so_far_in_process_and_warm() {
     assert_eq!(finished.result.report, direct(&request));
     assert_eq!(finished.stop, Some(StopReason::Completed));
     shut_down(pipeline);
+}
+
+#[test]
+fn runs_in_station_mode_go_through_the_owner_thread_of_a_warm_handle() {
+    let exe = PathBuf::from(env!("CARGO_BIN_EXE_pushgrasp"));
+    let id = format!("t{}-handle", std::process::id() % 100_000);
+    let warm = WarmHandle::start(WarmConfig::new(exe, Prefix::for_run(&id).unwrap(), 2)).unwrap();
+    assert_eq!(warm.workers(), 2);
+    let labels: Vec<String> = warm.pids().into_iter().map(|(l, _)| l).collect();
+    for label in ["contour", "perturb", "aggregate", "worker-0", "worker-1"] {
+        assert!(labels.iter().any(|l| l == label), "{labels:?}");
+    }
+    // Called from other threads than the owner, one after another.
+    for i in 0..2 {
+        let warm = warm.clone();
+        let (finished, request, progress) = std::thread::spawn(move || {
+            let request = request("t_bracket", params(10 + i, 30));
+            let mut one = run(&format!("handle-{i}"), request.clone(), 2);
+            one.mode = Mode::Station(warm);
+            let mut progress = 0;
+            let finished = one.execute(|_| progress += 1).unwrap();
+            (finished, request, progress)
+        })
+        .join()
+        .unwrap();
+        assert_eq!(finished.result.report, direct(&request));
+        assert!(progress > 0);
+    }
+    let health = warm.health();
+    assert_eq!((health.runs, health.restarts), (2, 0));
+    assert!(warm.shutdown().unwrap().is_empty());
+    // A shut-down pipeline refuses runs instead of hanging.
+    let mut late = run("handle-late", request("l_bracket", params(1, 5)), 2);
+    late.mode = Mode::Station(warm.clone());
+    assert!(matches!(
+        late.execute(|_| {}),
+        Err(RunFailure::Unavailable(_))
+    ));
+    assert!(warm.shutdown().unwrap().is_empty());
 }

@@ -73,6 +73,17 @@ pub struct BenchArgs {
     #[arg(help_heading = "Bench", long, default_value_t = 0, value_name = "N")]
     pub soak: usize,
 
+    /// With `--station --soak`: SIGKILL a random worker process of the station N times at
+    /// random moments during the soak, and count the answers identical to one-shot `plan`'s.
+    #[arg(
+        help_heading = "Bench",
+        long,
+        default_value_t = 0,
+        value_name = "N",
+        requires = "soak"
+    )]
+    pub kill_workers: usize,
+
     /// Measure warm runs: the median latency of a run on a warm pipeline
     /// (stage processes kept up between runs) next to a one-shot multi-process
     /// plan, per part (default: l_bracket) and worker count (--threads).
@@ -161,12 +172,13 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     }
     if args.station {
         let workers = args.threads.first().copied().unwrap_or(1);
-        return crate::commands::station_bench::run(
-            args.station_requests.max(1),
-            args.soak,
+        return crate::commands::station_bench::run(&crate::commands::station_bench::Settings {
+            requests: args.station_requests.max(1),
+            soak: args.soak,
+            kill_workers: args.kill_workers,
             workers,
-            args.json,
-        );
+            json: args.json,
+        });
     }
     if let Some(mode) = args.adaptive {
         return run_adaptive(args, mode);
@@ -544,7 +556,7 @@ fn run_processes(args: &BenchArgs) -> Result<()> {
 
 /// Warm runs vs one-shot multi-process plans, per part and worker count.
 fn run_warm(args: &BenchArgs) -> Result<()> {
-    use pushgrasp_run::{Mode, ProcessMode, Run, WarmConfig, WarmPipeline};
+    use pushgrasp_run::{Mode, ProcessMode, Run, WarmConfig, WarmHandle};
     let exe = std::env::current_exe()?;
     let names = if args.shapes.is_empty() {
         vec!["l_bracket".to_string()]
@@ -583,19 +595,20 @@ fn run_warm(args: &BenchArgs) -> Result<()> {
                 results.push(finished.result.report);
             }
             let config = WarmConfig::new(exe.clone(), pushgrasp_ipc::Prefix::unique(), workers);
-            let mut pipeline = WarmPipeline::start(config)?;
+            let pipeline = WarmHandle::start(config)?;
             let mut warm = Vec::new();
             // One run before the clock starts: the first run maps the services.
             for i in 0..=warm_runs {
+                let mode = Mode::Station(pipeline.clone());
                 let info = crate::run::run_info(
                     &format!("bench-{name}-warm-{workers}-{i}"),
                     &params,
-                    "warm",
+                    mode.name(),
                     workers,
                 );
-                let run = Run::new(info, request.clone(), workers, Mode::InProcess);
+                let run = Run::new(info, request.clone(), workers, mode);
                 let start = Instant::now();
-                let finished = pipeline.execute(&run, |_| {})?;
+                let finished = run.execute(|_| {})?;
                 if i > 0 {
                     warm.push(start.elapsed().as_secs_f64());
                 }

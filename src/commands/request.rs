@@ -92,6 +92,7 @@ fn parameters(planner: &PlannerArgs) -> PlanParameters {
         invalid_shapes: Some(n.invalid_shapes.to_string()),
         no_stable_flush: g.no_stable_flush,
         stop: Some(s.stop.to_string()),
+        policy: Some(s.policy.to_string()),
     }
 }
 

@@ -1,15 +1,14 @@
 //! `pushgrasp station`: a long-running grasp service (iceoryx2 and HTTP), and
 //! `pushgrasp station status`.
 
-use std::cell::RefCell;
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand};
-use pushgrasp_events::Progress;
+use pushgrasp_events::{Progress, StopReason};
 use pushgrasp_run::{Run, RunFailure};
 use pushgrasp_station::{
     BackendError, ErrorKind, Failure, Job, PlanCall, Planned, Planner, Station, StationConfig,
@@ -36,9 +35,16 @@ pub struct StationArgs {
     #[arg(long, default_value = DEFAULT_STATION, value_name = "NAME")]
     pub name: String,
 
-    /// Evaluation workers per request (0: one per core; at most 64).
+    /// Evaluation workers: worker processes of the warm backend, threads per request of
+    /// the in-process one (0: one per core; at most 64).
     #[arg(long, default_value_t = 0, value_name = "M")]
     pub workers: usize,
+
+    /// What runs the requests: `warm` (stage processes started once and kept up, restarted
+    /// when they die) or `in-process` (stage threads of the station per request; for
+    /// debugging).
+    #[arg(long, value_enum, default_value_t = BackendKind::Warm, value_name = "BACKEND")]
+    pub backend: BackendKind,
 
     /// Record every request's run to DIR/<run-id>/ (default DIR: ./runs).
     #[arg(long, value_name = "DIR", num_args = 0..=1)]
@@ -60,9 +66,21 @@ pub struct StationArgs {
     #[arg(long, default_value_t = 256, value_name = "N")]
     pub cache: usize,
 
+    /// Warm backend: stage-process restarts allowed in any minute; beyond that the station
+    /// stops serving and reports why (`/healthz` 503, `station status`).
+    #[arg(long, default_value_t = 20, value_name = "N")]
+    pub restart_limit: u32,
+
     /// Seconds a worker may hold a lease before it is given to another worker.
     #[arg(long, default_value_t = 10.0, value_name = "S")]
     pub lease_timeout: f64,
+}
+
+/// `station --backend`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BackendKind {
+    Warm,
+    InProcess,
 }
 
 #[derive(Debug, Subcommand)]
@@ -117,6 +135,17 @@ fn status(name: &str, json: bool) -> Result<()> {
         if let Some(http) = &status.http {
             println!("http {http}");
         }
+        if !status.processes.is_empty() {
+            let processes: Vec<String> = status
+                .processes
+                .iter()
+                .map(|p| format!("{} {}", p.name, p.pid))
+                .collect();
+            println!("processes: {}", processes.join(", "));
+        }
+        if let Some(problem) = &status.problem {
+            println!("UNHEALTHY: {problem}");
+        }
     }
     Ok(())
 }
@@ -154,7 +183,18 @@ fn serve(args: &StationArgs) -> Result<()> {
     let planner = StationPlanner {
         lease_timeout_ms: (args.lease_timeout * 1000.0).round() as u64,
     };
-    let backend = Box::new(pushgrasp_station::InProcessBackend);
+    let backend: Box<dyn pushgrasp_station::Backend> = match args.backend {
+        BackendKind::InProcess => Box::new(pushgrasp_station::InProcessBackend),
+        BackendKind::Warm => {
+            let exe = std::env::current_exe().context("locating the pushgrasp executable")?;
+            let prefix = pushgrasp_station::ipc::warm_prefix(&args.name)?;
+            let mut config = pushgrasp_run::WarmConfig::new(exe, prefix, workers);
+            config.restart.max_per_minute = args.restart_limit;
+            let warm = pushgrasp_run::WarmHandle::start(config)
+                .context("starting the station's stage processes")?;
+            Box::new(pushgrasp_station::WarmBackend::new(warm))
+        }
+    };
     let station =
         Station::start(config, Box::new(planner), backend).context("starting the station")?;
     let ipc = match pushgrasp_station::ipc::IpcServer::start(station.clone()) {
@@ -313,42 +353,14 @@ impl Planner for StationPlanner {
         let mode = job.backend.mode();
         let mut info = run_info(&job.run_id, &params, job.backend.mode_name(), job.workers);
         info.lease_timeout_ms = self.lease_timeout_ms;
+        let requested = params.perturbations;
         let mut run = Run::new(info, shape.request(params), job.workers, mode);
         run.cancel = job.cancel.clone();
         run.record_dir = job.record_dir.clone();
-        let latest = RefCell::new(None::<Progress>);
-        let deadline_hit = AtomicBool::new(false);
-        let done = AtomicBool::new(false);
+        run.deadline = job.deadline;
         let start = Instant::now();
-        let outcome = std::thread::scope(|scope| {
-            if let Some(deadline) = job.deadline {
-                // Until the warm backend stops a run at its deadline itself, the deadline
-                // cancels the run and the answer is the best result so far.
-                let (done, deadline_hit, cancel) = (&done, &deadline_hit, &job.cancel);
-                scope.spawn(move || {
-                    while !done.load(Ordering::Relaxed) {
-                        if Instant::now() >= deadline {
-                            deadline_hit.store(true, Ordering::Relaxed);
-                            cancel.store(true, Ordering::Relaxed);
-                            return;
-                        }
-                        std::thread::sleep(Duration::from_millis(1));
-                    }
-                });
-            }
-            let outcome = job.backend.execute(&run, &mut |p: &Progress| {
-                *latest.borrow_mut() = Some(p.clone());
-            });
-            done.store(true, Ordering::Relaxed);
-            outcome
-        });
-        let finished = match outcome {
+        let finished = match job.backend.execute(&run, &mut |_: &Progress| {}) {
             Ok(finished) => finished,
-            Err(BackendError::Run(RunFailure::Cancelled))
-                if deadline_hit.load(Ordering::Relaxed) =>
-            {
-                return Ok(deadline_answer(latest.borrow().as_ref(), call, job));
-            }
             Err(BackendError::Run(RunFailure::Cancelled)) => {
                 return Err(Failure {
                     kind: ErrorKind::Cancelled,
@@ -363,6 +375,7 @@ impl Planner for StationPlanner {
                 ));
             }
         };
+        let deadline_hit = finished.stop == Some(StopReason::Deadline);
         let elapsed = start.elapsed().as_secs_f64();
         let report = &finished.result.report;
         let (document, _) = plan_document(
@@ -374,7 +387,15 @@ impl Planner for StationPlanner {
             job.run_id.clone(),
             &finished,
         );
-        let mut text = document.render_text(report, call.top.unwrap_or(10));
+        let mut text = String::new();
+        if deadline_hit {
+            text.push_str(&format!(
+                "STOPPED BY THE DEADLINE after {} of {requested} perturbations: the best result \
+                 so far\n",
+                report.perturbations
+            ));
+        }
+        text.push_str(&document.render_text(report, call.top.unwrap_or(10)));
         if let Some(dir) = &finished.run_dir {
             text.push_str(&format!("recorded to {}\n", dir.display()));
         }
@@ -386,45 +407,8 @@ impl Planner for StationPlanner {
             result,
             text,
             run_dir: finished.run_dir.clone(),
-            deadline_hit: false,
+            deadline_hit,
         })
-    }
-}
-
-/// The answer when the deadline stopped a run: the best result so far, as `plan` reports an
-/// interrupted run, marked as stopped by the deadline.
-fn deadline_answer(latest: Option<&Progress>, call: &PlanCall, job: &Job<'_>) -> Planned {
-    let result = serde_json::json!({
-        "interrupted": true,
-        "stopped_by": "deadline",
-        "deadline_ms": call.deadline_ms,
-        "perturbations": latest.map_or(0, |p| p.done),
-        "requested": latest.map(|p| p.total),
-        "best": latest.and_then(|p| p.best.map(|index| serde_json::json!({
-            "index": index,
-            "q": p.q_star,
-        }))),
-        "run_id": job.run_id,
-    });
-    let text = match latest.and_then(|p| p.best.map(|b| (p, b))) {
-        Some((p, best)) => format!(
-            "STOPPED BY THE DEADLINE after {} of {} perturbations: best so far g* = grasp \
-             {best}, Q* = {:.1}% (not a final result)\n",
-            p.done, p.total, p.q_star
-        ),
-        None => "STOPPED BY THE DEADLINE before the first perturbation was folded: no result\n"
-            .to_string(),
-    };
-    let run_dir = job
-        .record_dir
-        .as_ref()
-        .map(|d| d.join(&job.run_id))
-        .filter(|d| d.is_dir());
-    Planned {
-        result,
-        text,
-        run_dir,
-        deadline_hit: true,
     }
 }
 

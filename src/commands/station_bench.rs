@@ -1,10 +1,13 @@
 //! `pushgrasp bench --station`: latency of one-shot `plan` against a station request over
 //! iceoryx2 and over HTTP, sequential and with concurrent clients; `--soak N`: N sequential
-//! requests with the station's resident memory.
+//! requests with the station's resident memory, each answer compared with one-shot `plan`'s;
+//! `--kill-workers K`: K worker processes SIGKILLed at random moments during the soak.
 
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result, bail};
 use pushgrasp_station::{PlanCall, StationRequest, StationResponse};
@@ -17,7 +20,7 @@ struct BenchStation {
 }
 
 impl BenchStation {
-    fn start(exe: &std::path::Path, workers: usize) -> Result<BenchStation> {
+    fn start(exe: &std::path::Path, workers: usize, restart_limit: usize) -> Result<BenchStation> {
         let name = format!("bench-{}", std::process::id());
         let mut child = Command::new(exe)
             .args(["station", "--name", &name, "--http", "127.0.0.1:0"])
@@ -28,6 +31,8 @@ impl BenchStation {
                 "64",
                 "--workers",
                 &workers.to_string(),
+                "--restart-limit",
+                &restart_limit.to_string(),
             ])
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
@@ -58,13 +63,29 @@ impl BenchStation {
     }
 
     fn rss_kib(&self) -> Option<u64> {
-        let status = std::fs::read_to_string(format!("/proc/{}/status", self.child.id())).ok()?;
-        status
-            .lines()
-            .find_map(|l| l.strip_prefix("VmRSS:"))
-            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        rss_kib(self.child.id())
     }
 
+    /// The resident memory of the station and of its stage processes together.
+    fn total_rss_kib(&self, client: &pushgrasp_station::ipc::StationClient) -> Option<u64> {
+        let stages = match client.call(&StationRequest::Status, Duration::from_secs(10)) {
+            Ok(StationResponse::Status(status)) => status.processes,
+            _ => return None,
+        };
+        let stages: u64 = stages.iter().filter_map(|p| rss_kib(p.pid)).sum();
+        Some(self.rss_kib()? + stages)
+    }
+}
+
+fn rss_kib(pid: u32) -> Option<u64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+}
+
+impl BenchStation {
     fn stop(mut self) -> Result<()> {
         nix::sys::signal::kill(
             nix::unistd::Pid::from_raw(self.child.id() as i32),
@@ -123,11 +144,94 @@ fn ipc_once(
     client: &pushgrasp_station::ipc::StationClient,
     request: &StationRequest,
 ) -> Result<f64> {
+    ipc_answer(client, request).map(|(ms, _)| ms)
+}
+
+/// One request: its latency (ms) and the `plan --json` document of the answer.
+fn ipc_answer(
+    client: &pushgrasp_station::ipc::StationClient,
+    request: &StationRequest,
+) -> Result<(f64, serde_json::Value)> {
     let start = Instant::now();
     match client.call(request, Duration::from_secs(600))? {
-        StationResponse::Planned { .. } => Ok(start.elapsed().as_secs_f64() * 1000.0),
+        StationResponse::Planned { result, .. } => {
+            Ok((start.elapsed().as_secs_f64() * 1000.0, result))
+        }
         other => bail!("the station answered {other:?}"),
     }
+}
+
+/// A small deterministic generator for the kill schedule (splitmix64).
+struct Moments(u64);
+
+impl Moments {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+
+    fn below(&mut self, n: u64) -> u64 {
+        self.next() % n.max(1)
+    }
+}
+
+/// The station's worker processes (from its status).
+fn worker_pids(client: &pushgrasp_station::ipc::StationClient) -> Vec<u32> {
+    match client.call(&StationRequest::Status, Duration::from_secs(10)) {
+        Ok(StationResponse::Status(status)) => status
+            .processes
+            .iter()
+            .filter(|p| p.name.starts_with("worker-"))
+            .map(|p| p.pid)
+            .collect(),
+        _ => Vec::new(),
+    }
+}
+
+/// Kills `kills` random workers of station `name`, each while the request of a random index
+/// (counted by `done`) of the `soak` runs, at a random moment within it; returns the kills
+/// that hit a live process.
+fn kill_workers(
+    name: &str,
+    kills: usize,
+    soak: usize,
+    seed: u64,
+    done: &AtomicUsize,
+    over: &AtomicBool,
+) -> Result<usize> {
+    let client = pushgrasp_station::ipc::StationClient::connect(name)?;
+    let mut moments = Moments(seed);
+    let mut schedule: Vec<usize> = (0..kills)
+        .map(|_| moments.below(soak as u64) as usize)
+        .collect();
+    schedule.sort_unstable();
+    let mut hit = 0;
+    for at in schedule {
+        while done.load(Ordering::Relaxed) < at {
+            if over.load(Ordering::Relaxed) {
+                return Ok(hit);
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+        // Somewhere inside the request (a warm request takes a few milliseconds).
+        std::thread::sleep(Duration::from_micros(moments.below(4000)));
+        let pids = worker_pids(&client);
+        if pids.is_empty() {
+            continue;
+        }
+        let victim = pids[moments.below(pids.len() as u64) as usize];
+        let killed = nix::sys::signal::kill(
+            nix::unistd::Pid::from_raw(victim as i32),
+            nix::sys::signal::Signal::SIGKILL,
+        );
+        if killed.is_ok() {
+            hit += 1;
+        }
+    }
+    Ok(hit)
 }
 
 fn http_once(agent: &ureq::Agent, url: &str, body: &str) -> Result<f64> {
@@ -143,8 +247,28 @@ fn http_once(agent: &ureq::Agent, url: &str, body: &str) -> Result<f64> {
     Ok(start.elapsed().as_secs_f64() * 1000.0)
 }
 
-/// Runs the bench; `requests` per measurement, `soak` sequential requests if non-zero.
-pub fn run(requests: usize, soak: usize, workers: usize, json: bool) -> Result<()> {
+/// What `bench --station` measures.
+pub struct Settings {
+    /// Requests per measurement.
+    pub requests: usize,
+    /// Sequential requests of the soak (0: none).
+    pub soak: usize,
+    /// Worker processes SIGKILLed during the soak.
+    pub kill_workers: usize,
+    /// The station's `--workers`.
+    pub workers: usize,
+    pub json: bool,
+}
+
+/// Runs the bench.
+pub fn run(settings: &Settings) -> Result<()> {
+    let &Settings {
+        requests,
+        soak,
+        kill_workers: kills,
+        workers,
+        json,
+    } = settings;
     let exe = std::env::current_exe().context("locating the pushgrasp executable")?;
     let dir = std::env::temp_dir().join(format!("pushgrasp-bench-station-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
@@ -155,6 +279,7 @@ pub fn run(requests: usize, soak: usize, workers: usize, json: bool) -> Result<(
     let mut rows = Vec::new();
     // One-shot plan (stage processes, as `plan` runs by default).
     let mut latencies = Vec::new();
+    let mut reference = None;
     let start = Instant::now();
     for _ in 0..requests.min(50) {
         let t = Instant::now();
@@ -167,9 +292,16 @@ pub fn run(requests: usize, soak: usize, workers: usize, json: bool) -> Result<(
             bail!("plan failed: {}", String::from_utf8_lossy(&o.stderr));
         }
         latencies.push(t.elapsed().as_secs_f64() * 1000.0);
+        if reference.is_none() {
+            reference = Some(pushgrasp_station::wire::comparable_result(
+                serde_json::from_slice(&o.stdout)?,
+            ));
+        }
     }
     rows.push(row("one-shot plan", 1, latencies, start.elapsed()));
-    let station = BenchStation::start(&exe, workers)?;
+    let reference = reference.context("no one-shot plan ran")?;
+    // Room for every kill within a minute, beyond the usual limit.
+    let station = BenchStation::start(&exe, workers, 20 + kills)?;
     let request = call_of(&part);
     let body = match &request {
         StationRequest::Plan(call) => serde_json::to_string(call)?,
@@ -224,26 +356,59 @@ pub fn run(requests: usize, soak: usize, workers: usize, json: bool) -> Result<(
     let mut soak_report = None;
     if soak > 0 {
         let client = pushgrasp_station::ipc::StationClient::connect(&station.name)?;
-        let (mut failed, mut rss_after_500, mut latencies) = (0usize, None, Vec::new());
+        let (mut failed, mut identical, mut latencies) = (0usize, 0usize, Vec::new());
+        let (mut rss_after_500, mut total_after_500) = (None, None);
+        let seed = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map_or(1, |d| d.as_nanos() as u64);
+        let done = Arc::new(AtomicUsize::new(0));
+        let over = Arc::new(AtomicBool::new(false));
+        let killer = (kills > 0).then(|| {
+            let (name, done, over) = (station.name.clone(), done.clone(), over.clone());
+            std::thread::spawn(move || kill_workers(&name, kills, soak, seed, &done, &over))
+        });
         let start = Instant::now();
         for i in 0..soak {
-            match ipc_once(&client, &request) {
-                Ok(ms) => latencies.push(ms),
+            match ipc_answer(&client, &request) {
+                Ok((ms, answer)) => {
+                    latencies.push(ms);
+                    if pushgrasp_station::wire::comparable_result(answer) == reference {
+                        identical += 1;
+                    }
+                }
                 Err(_) => failed += 1,
             }
+            done.store(i + 1, Ordering::Relaxed);
             if i + 1 == 500.min(soak) {
                 rss_after_500 = station.rss_kib();
+                total_after_500 = station.total_rss_kib(&client);
             }
         }
+        over.store(true, Ordering::Relaxed);
+        let killed = match killer {
+            Some(k) => k
+                .join()
+                .map_err(|_| anyhow::anyhow!("the killer thread panicked"))??,
+            None => 0,
+        };
+        let restarts = match client.call(&StationRequest::Status, Duration::from_secs(10)) {
+            Ok(StationResponse::Status(s)) => Some(s.restarts),
+            _ => None,
+        };
         let rss_end = station.rss_kib();
+        let total_end = station.total_rss_kib(&client);
         let growth = match (rss_after_500, rss_end) {
             (Some(a), Some(b)) if a > 0 => Some(100.0 * (b as f64 - a as f64) / a as f64),
             _ => None,
         };
         let r = row("soak, iceoryx2", 1, latencies, start.elapsed());
         soak_report = Some(serde_json::json!({
-            "requests": soak, "failed": failed, "rss_kib_after_500": rss_after_500,
+            "requests": soak, "failed": failed, "identical_to_plan": identical,
+            "workers_killed": killed, "station_restarts": restarts, "kill_seed": seed,
+            "rss_kib_after_500": rss_after_500,
             "rss_kib_end": rss_end, "rss_growth_percent": growth,
+            "with_stage_processes_rss_kib_after_500": total_after_500,
+            "with_stage_processes_rss_kib_end": total_end,
             "p50_ms": r.p50_ms, "p99_ms": r.p99_ms, "requests_per_second": r.requests_per_second,
         }));
     }
@@ -256,7 +421,9 @@ pub fn run(requests: usize, soak: usize, workers: usize, json: bool) -> Result<(
         );
         return Ok(());
     }
-    println!("l_bracket from a polygon file, default parameters, {workers} worker(s), no cache");
+    println!(
+        "l_bracket from a polygon file, default parameters, {workers} worker process(es) of the warm backend, no cache"
+    );
     println!(
         "{:<20} {:>7} {:>8} {:>9} {:>9} {:>10}",
         "", "clients", "requests", "p50 ms", "p99 ms", "req/s"

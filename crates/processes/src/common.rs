@@ -37,6 +37,10 @@ pub enum ProcessError {
     PeerDied(String),
     #[error("{0}")]
     Failed(String),
+    /// A contour, perturb or aggregate process died during a warm run (the
+    /// description): the run failed and every stage process was started again.
+    #[error("{0}; the run failed and the stages were started again")]
+    StageRestarted(String),
     #[error("interrupted: the run was cancelled")]
     Cancelled,
     /// The request cannot be planned (the contour stage's answer); the stages stay up.

@@ -414,9 +414,14 @@ impl WarmSupervisor {
             .min(policy.backoff_max))
     }
 
-    /// Before a run: replaces dead workers; starts everything again if another
-    /// stage died.
-    fn heal(&mut self) -> Result<(), ProcessError> {
+    /// Replaces dead workers; starts everything again if another stage died.
+    /// Done before every run; a caller may also do it while idle, so that the
+    /// next run does not wait for the restart.
+    ///
+    /// # Errors
+    /// The restart limit was reached (the pipeline then refuses every run), or
+    /// a process could not be started again.
+    pub fn heal(&mut self) -> Result<(), ProcessError> {
         let mut dead_workers = Vec::new();
         let mut dead_other = None;
         for c in &mut self.generation.children {
@@ -579,9 +584,12 @@ impl WarmSupervisor {
         let result = match outcome {
             Ok(r) => r,
             Err(ProcessError::PeerDied(why)) => {
-                return Err(ProcessError::Failed(format!(
-                    "{why}; the run failed and the stages were started again"
-                )));
+                return Err(match &self.failed {
+                    Some(gave_up) => {
+                        ProcessError::Failed(format!("{why}; the run failed and {gave_up}"))
+                    }
+                    None => ProcessError::StageRestarted(why),
+                });
             }
             Err(e) => return Err(e),
         };
@@ -619,6 +627,7 @@ impl WarmSupervisor {
             let mut model: Option<pushgrasp_core::ObjectModel> = None;
             let mut replacements: Vec<(Instant, u64)> = Vec::new();
             let mut deadline_sent = false;
+            let mut last_check = Instant::now();
             loop {
                 let sleep = sleep_before_deadline(run.deadline, deadline_sent);
                 let fired = match attached.wait(sleep)? {
@@ -714,7 +723,9 @@ impl WarmSupervisor {
                     let begin = kind.and_then(begin_for);
                     self.replace(id, begin)?;
                 }
-                if fired.is_none_or(|f| f.tick) {
+                // On the tick, and at least as often when messages keep the loop busy.
+                if fired.is_none_or(|f| f.tick) || last_check.elapsed() >= TICK {
+                    last_check = Instant::now();
                     node.cleanup_dead_nodes();
                     let _ = control_out.refresh();
                     let mut died = Vec::new();

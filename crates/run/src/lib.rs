@@ -2,7 +2,7 @@
 //!
 //! The one run API: a [`Run`] is a plan request with its `RunInfo`, its
 //! workers, its recording and a [`Mode`] saying how the stages are driven.
-//! `pushgrasp plan`, `pushgrasp bench` and the tests all call
+//! `pushgrasp plan`, `pushgrasp bench`, the station and the tests all call
 //! [`Run::execute`]; the result is bit-identical whatever the mode.
 //!
 //! ```no_run
@@ -27,7 +27,7 @@ use pushgrasp_processes::{ProcessError, SupervisorConfig, supervise};
 
 mod warm;
 pub use pushgrasp_processes::RestartPolicy;
-pub use warm::{WarmConfig, WarmHealth, WarmPipeline};
+pub use warm::{WarmConfig, WarmHandle, WarmHealth, WarmPipeline};
 
 /// How the stages of a run are driven.
 #[derive(Debug, Clone)]
@@ -37,6 +37,10 @@ pub enum Mode {
     InProcess,
     /// Every stage its own process, over iceoryx2 shared memory.
     Processes(ProcessMode),
+    /// On stage processes that stay up between runs (the station's): a warm
+    /// pipeline on its owner thread. `Run::workers` is not used: the
+    /// pipeline's worker processes serve the run.
+    Station(WarmHandle),
 }
 
 impl Mode {
@@ -45,6 +49,7 @@ impl Mode {
         match self {
             Mode::InProcess => "in-process",
             Mode::Processes(_) => "multi-process",
+            Mode::Station(_) => "station",
         }
     }
 }
@@ -127,6 +132,9 @@ pub enum RunFailure {
     /// The request cannot be planned (the message `plan` gives for the same input).
     #[error("{0}")]
     InvalidRequest(String),
+    /// The warm pipeline does not take runs (shut down, or its owner thread is gone).
+    #[error("{0}")]
+    Unavailable(String),
 }
 
 impl Run {
@@ -198,6 +206,7 @@ impl Run {
                         e => RunFailure::Processes(e),
                     })
             }
+            Mode::Station(warm) => warm.execute(self, on_progress),
         };
         // A failure caused by the cancellation is the cancellation.
         match outcome {

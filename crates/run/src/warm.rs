@@ -21,6 +21,10 @@
 //! that started them: keep the pipeline on one thread that lives as long as it.
 
 use std::path::PathBuf;
+use std::sync::atomic::Ordering;
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::thread::JoinHandle;
 use std::time::Duration;
 
 use pushgrasp_events::Progress;
@@ -121,10 +125,15 @@ impl WarmPipeline {
     /// as [`WarmPipeline::workers`] for a recording that says so). Honours
     /// `run.cancel` and `run.deadline` for this run only; the processes stay up.
     /// Calls `on_progress` for every progress event.
+    ///
+    /// A worker that dies is replaced during the run. A contour, perturb or
+    /// aggregate process that dies fails the attempt; every process is started
+    /// again and the run is retried once (its progress then starts over, and
+    /// the retry's recording replaces the failed attempt's).
     pub fn execute(
         &mut self,
         run: &Run,
-        on_progress: impl FnMut(&Progress),
+        mut on_progress: impl FnMut(&Progress),
     ) -> Result<Finished, RunFailure> {
         self.runs += 1;
         let request = WarmRequest {
@@ -134,10 +143,26 @@ impl WarmPipeline {
             cancel: &run.cancel,
             deadline: run.deadline,
         };
-        let served = self
-            .supervisor
-            .execute(&request, on_progress)
-            .map_err(failure)?;
+        let mut retried = false;
+        let served = loop {
+            match self.supervisor.execute(&request, &mut on_progress) {
+                Err(ProcessError::StageRestarted(_))
+                    if !retried && !run.cancel.load(Ordering::Relaxed) =>
+                {
+                    retried = true;
+                    if let Some(dir) = &run.record_dir {
+                        // Only this run's directory: the failed attempt's partial logs.
+                        let _ = std::fs::remove_dir_all(dir.join(&run.run_info.run_id));
+                    }
+                }
+                Err(ProcessError::StageRestarted(why)) if retried => {
+                    return Err(RunFailure::Processes(ProcessError::Failed(format!(
+                        "{why}; the run failed after one retry (the stages were started again)"
+                    ))));
+                }
+                other => break other.map_err(failure)?,
+            }
+        };
         Ok(Finished {
             result: served.result,
             run_dir: served.run_dir,
@@ -152,6 +177,16 @@ impl WarmPipeline {
     /// The number of worker processes.
     pub fn workers(&self) -> u32 {
         self.workers
+    }
+
+    /// Starts again whatever stage process died since the last run (every run
+    /// does this first; calling it while idle keeps the restart off the next
+    /// run's latency).
+    ///
+    /// # Errors
+    /// The restart limit was reached, or a process could not be started.
+    pub fn heal(&mut self) -> Result<(), RunFailure> {
+        self.supervisor.heal().map_err(failure)
     }
 
     /// The pipeline's state.
@@ -176,5 +211,249 @@ impl WarmPipeline {
     /// shared-memory file of the prefix; returns the files that remain.
     pub fn shutdown(self) -> Result<Vec<PathBuf>, RunFailure> {
         Ok(self.supervisor.shutdown())
+    }
+}
+
+/// How often an idle owner thread looks at its processes (and restarts dead ones).
+const IDLE_CHECK: Duration = Duration::from_millis(100);
+
+/// What the owner thread of a [`WarmHandle`] is asked to do.
+enum Command {
+    Execute {
+        run: Box<Run>,
+        updates: Sender<Update>,
+    },
+    Shutdown {
+        reply: Sender<Result<Vec<PathBuf>, RunFailure>>,
+    },
+}
+
+/// What the owner thread reports about one run.
+enum Update {
+    Progress(Progress),
+    Done(Box<Result<Finished, RunFailure>>),
+}
+
+/// The pipeline's state as last seen by its owner thread.
+#[derive(Debug, Clone)]
+struct Snapshot {
+    health: WarmHealth,
+    pids: Vec<(String, u32)>,
+}
+
+impl Snapshot {
+    fn of(pipeline: &WarmPipeline) -> Snapshot {
+        Snapshot {
+            health: pipeline.health(),
+            pids: pipeline.pids(),
+        }
+    }
+}
+
+#[derive(Debug)]
+struct Owner {
+    /// `None` once shut down.
+    commands: Mutex<Option<Sender<Command>>>,
+    snapshot: Arc<Mutex<Snapshot>>,
+    thread: Mutex<Option<JoinHandle<()>>>,
+    workers: u32,
+}
+
+/// A [`WarmPipeline`] on a thread of its own (its owner, on which the
+/// processes were started and which outlives them), reached through cloneable
+/// handles: the driver of [`Mode::Station`](crate::Mode::Station). Runs given
+/// to [`Run::execute`] in that mode go to the owner thread one at a time; their
+/// progress comes back to the calling thread. While idle, the owner thread
+/// starts again any stage process that died.
+///
+/// ```no_run
+/// # fn demo(mut run: pushgrasp_run::Run) -> Result<(), pushgrasp_run::RunFailure> {
+/// use pushgrasp_run::{Mode, WarmConfig, WarmHandle};
+/// let prefix = pushgrasp_ipc::Prefix::for_run("station-a").expect("a valid prefix");
+/// let warm = WarmHandle::start(WarmConfig::new("pushgrasp".into(), prefix, 2))?;
+/// run.mode = Mode::Station(warm.clone());
+/// let finished = run.execute(|_| {})?;
+/// println!("best grasp: {:?}", finished.result.report.best);
+/// assert!(warm.shutdown()?.is_empty());
+/// # Ok(()) }
+/// ```
+#[derive(Debug, Clone)]
+pub struct WarmHandle {
+    owner: Arc<Owner>,
+}
+
+fn lock<T>(mutex: &Mutex<T>) -> MutexGuard<'_, T> {
+    // Every update under these locks is one assignment: a panic leaves them consistent.
+    mutex.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+fn owner_gone() -> RunFailure {
+    RunFailure::Unavailable("the warm pipeline was shut down or its owner thread is gone".into())
+}
+
+impl WarmHandle {
+    /// Starts the owner thread, which starts every stage process; returns once
+    /// they are up (or with the reason they are not).
+    ///
+    /// # Errors
+    /// The processes (or the thread) could not be started.
+    pub fn start(config: WarmConfig) -> Result<WarmHandle, RunFailure> {
+        let workers = config.workers.max(1);
+        let (started_tx, started) = mpsc::channel::<Result<(), RunFailure>>();
+        let (commands_tx, commands) = mpsc::channel();
+        let snapshot = Arc::new(Mutex::new(Snapshot {
+            health: WarmHealth {
+                processes_alive: 0,
+                processes_expected: 0,
+                restarts: 0,
+                runs: 0,
+                failed: None,
+            },
+            pids: Vec::new(),
+        }));
+        let shared = snapshot.clone();
+        let thread = std::thread::Builder::new()
+            .name("warm-pipeline".into())
+            .spawn(move || match WarmPipeline::start(config) {
+                Ok(pipeline) => {
+                    *lock(&shared) = Snapshot::of(&pipeline);
+                    let _ = started_tx.send(Ok(()));
+                    serve(pipeline, &commands, &shared);
+                }
+                Err(e) => {
+                    let _ = started_tx.send(Err(e));
+                }
+            })
+            .map_err(|e| RunFailure::Unavailable(format!("starting the owner thread: {e}")))?;
+        match started.recv() {
+            Ok(Ok(())) => Ok(WarmHandle {
+                owner: Arc::new(Owner {
+                    commands: Mutex::new(Some(commands_tx)),
+                    snapshot,
+                    thread: Mutex::new(Some(thread)),
+                    workers,
+                }),
+            }),
+            Ok(Err(e)) => {
+                let _ = thread.join();
+                Err(e)
+            }
+            Err(_) => {
+                let _ = thread.join();
+                Err(RunFailure::Unavailable(
+                    "the warm pipeline's owner thread ended while starting".into(),
+                ))
+            }
+        }
+    }
+
+    /// Runs `run` on the owner thread's pipeline ([`WarmPipeline::execute`]);
+    /// calls `on_progress` here for every progress event.
+    pub(crate) fn execute(
+        &self,
+        run: &Run,
+        mut on_progress: impl FnMut(&Progress),
+    ) -> Result<Finished, RunFailure> {
+        let (updates, received) = mpsc::channel();
+        let mut run = run.clone();
+        // The owner does not need the mode, and a handle inside the queued run
+        // would keep the owner's command channel open.
+        run.mode = crate::Mode::InProcess;
+        {
+            let commands = lock(&self.owner.commands);
+            let sent = commands.as_ref().is_some_and(|c| {
+                c.send(Command::Execute {
+                    run: Box::new(run),
+                    updates,
+                })
+                .is_ok()
+            });
+            if !sent {
+                return Err(owner_gone());
+            }
+        }
+        for update in received {
+            match update {
+                Update::Progress(p) => on_progress(&p),
+                Update::Done(outcome) => return *outcome,
+            }
+        }
+        Err(owner_gone())
+    }
+
+    /// The number of worker processes.
+    pub fn workers(&self) -> u32 {
+        self.owner.workers
+    }
+
+    /// The pipeline's state, as of the end of the last run or the owner
+    /// thread's last idle check (a tenth of a second ago at most).
+    pub fn health(&self) -> WarmHealth {
+        lock(&self.owner.snapshot).health.clone()
+    }
+
+    /// The stage processes' ids, labelled (`contour`, `worker-1`, ...), as
+    /// [`WarmHandle::health`] sees them.
+    pub fn pids(&self) -> Vec<(String, u32)> {
+        lock(&self.owner.snapshot).pids.clone()
+    }
+
+    /// Stops every process once the run in flight (if any) is over, removes
+    /// the prefix's shared memory and ends the owner thread; returns the files
+    /// that remain. Every handle then refuses runs; a second call returns no
+    /// files.
+    ///
+    /// # Errors
+    /// The pipeline's own shutdown failed.
+    pub fn shutdown(&self) -> Result<Vec<PathBuf>, RunFailure> {
+        let Some(commands) = lock(&self.owner.commands).take() else {
+            return Ok(Vec::new());
+        };
+        let (reply, answer) = mpsc::channel();
+        let outcome = match commands.send(Command::Shutdown { reply }) {
+            Ok(()) => answer.recv().unwrap_or_else(|_| Err(owner_gone())),
+            Err(_) => Err(owner_gone()),
+        };
+        if let Some(thread) = lock(&self.owner.thread).take() {
+            let _ = thread.join();
+        }
+        outcome
+    }
+}
+
+/// The owner thread: runs one command at a time; between them, keeps the
+/// snapshot fresh and the pipeline whole.
+fn serve(mut pipeline: WarmPipeline, commands: &Receiver<Command>, snapshot: &Mutex<Snapshot>) {
+    loop {
+        match commands.recv_timeout(IDLE_CHECK) {
+            Ok(Command::Execute { run, updates }) => {
+                let outcome = pipeline.execute(&run, |p| {
+                    let _ = updates.send(Update::Progress(p.clone()));
+                });
+                *lock(snapshot) = Snapshot::of(&pipeline);
+                let _ = updates.send(Update::Done(Box::new(outcome)));
+            }
+            Ok(Command::Shutdown { reply }) => {
+                let _ = reply.send(pipeline.shutdown());
+                lock(snapshot).pids.clear();
+                return;
+            }
+            Err(RecvTimeoutError::Timeout) => {
+                let now = Snapshot::of(&pipeline);
+                let broken = now.health.processes_alive < now.health.processes_expected;
+                if broken && now.health.failed.is_none() {
+                    // A failure to restart is kept in the health (and refuses runs).
+                    let _ = pipeline.heal();
+                    *lock(snapshot) = Snapshot::of(&pipeline);
+                } else {
+                    *lock(snapshot) = now;
+                }
+            }
+            Err(RecvTimeoutError::Disconnected) => {
+                // Every handle is gone without a shutdown: still stop the processes.
+                let _ = pipeline.shutdown();
+                return;
+            }
+        }
     }
 }

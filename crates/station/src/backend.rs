@@ -1,7 +1,8 @@
-//! What the station runs its requests on.
+//! What the station runs its requests on: a [`Mode`] of the one run API plus what
+//! `station status` and `/healthz` show about it.
 
 use pushgrasp_events::Progress;
-use pushgrasp_run::{Finished, Mode, Run, RunFailure};
+use pushgrasp_run::{Finished, Mode, Run, RunFailure, WarmHandle};
 
 /// Why a backend did not run a request.
 #[derive(Debug, thiserror::Error)]
@@ -9,9 +10,6 @@ use pushgrasp_run::{Finished, Mode, Run, RunFailure};
 pub enum BackendError {
     #[error(transparent)]
     Run(#[from] RunFailure),
-    /// The backend no longer runs anything (it was shut down, or its stages are gone).
-    #[error("{0}")]
-    Unavailable(String),
 }
 
 /// The stages a station's runs go through. The station calls [`Backend::execute`] for one
@@ -31,13 +29,14 @@ pub trait Backend: Send + Sync {
     /// Runs `run` (whose `mode` is [`Backend::mode`]) to its result.
     ///
     /// # Errors
-    /// The run's failure ([`RunFailure::Cancelled`] when `run.cancel` was set), or
-    /// [`BackendError::Unavailable`].
+    /// The run's failure ([`RunFailure::Cancelled`] when `run.cancel` was set).
     fn execute(
         &self,
         run: &Run,
         on_progress: &mut dyn FnMut(&Progress),
-    ) -> Result<Finished, BackendError>;
+    ) -> Result<Finished, BackendError> {
+        Ok(run.execute(on_progress)?)
+    }
 
     /// Stage processes restarted so far.
     fn restarts(&self) -> u64 {
@@ -49,9 +48,9 @@ pub trait Backend: Send + Sync {
         Vec::new()
     }
 
-    /// Whether the backend can take the next run.
-    fn healthy(&self) -> bool {
-        true
+    /// Why the backend cannot take the next run, if it cannot.
+    fn problem(&self) -> Option<String> {
+        None
     }
 
     /// Stops whatever the backend keeps running between requests.
@@ -59,7 +58,7 @@ pub trait Backend: Send + Sync {
 }
 
 /// Every run on threads of the station's own process ([`Mode::InProcess`]): nothing stays up
-/// between requests, so there is nothing to restart.
+/// between requests, so there is nothing to restart. For debugging.
 #[derive(Debug, Default)]
 pub struct InProcessBackend;
 
@@ -71,12 +70,57 @@ impl Backend for InProcessBackend {
     fn mode(&self) -> Mode {
         Mode::InProcess
     }
+}
 
-    fn execute(
-        &self,
-        run: &Run,
-        on_progress: &mut dyn FnMut(&Progress),
-    ) -> Result<Finished, BackendError> {
-        Ok(run.execute(on_progress)?)
+/// Every run on stage processes started once ([`Mode::Station`]): a dead worker is
+/// restarted during the run, a dead contour, perturb or aggregate process fails the run in
+/// flight and is restarted for the next one.
+#[derive(Debug)]
+pub struct WarmBackend {
+    warm: WarmHandle,
+}
+
+impl WarmBackend {
+    /// The backend of a started warm pipeline.
+    pub fn new(warm: WarmHandle) -> WarmBackend {
+        WarmBackend { warm }
+    }
+}
+
+impl Backend for WarmBackend {
+    fn name(&self) -> &'static str {
+        "warm"
+    }
+
+    fn mode(&self) -> Mode {
+        Mode::Station(self.warm.clone())
+    }
+
+    fn restarts(&self) -> u64 {
+        self.warm.health().restarts
+    }
+
+    fn processes(&self) -> Vec<(String, u32)> {
+        self.warm.pids()
+    }
+
+    fn problem(&self) -> Option<String> {
+        self.warm.health().failed
+    }
+
+    fn shutdown(&self) {
+        match self.warm.shutdown() {
+            Ok(left) if left.is_empty() => {}
+            Ok(left) => crate::event(
+                "leftovers",
+                serde_json::json!({
+                    "shared_memory_files": left.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+                }),
+            ),
+            Err(e) => crate::event(
+                "shutdown_error",
+                serde_json::json!({ "message": e.to_string() }),
+            ),
+        }
     }
 }

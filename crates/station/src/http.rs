@@ -240,10 +240,13 @@ async fn status(State(station): State<Station>) -> Response {
 }
 
 async fn healthz(State(station): State<Station>) -> Response {
-    if station.healthy() {
-        (StatusCode::OK, "ok\n").into_response()
-    } else {
-        (StatusCode::SERVICE_UNAVAILABLE, "unavailable\n").into_response()
+    match station.problem() {
+        None => (StatusCode::OK, "ok\n").into_response(),
+        Some(why) => (
+            StatusCode::SERVICE_UNAVAILABLE,
+            format!("unavailable: {why}\n"),
+        )
+            .into_response(),
     }
 }
 

@@ -66,6 +66,16 @@ pub fn station_ipc_config(name: &str) -> Result<IpcConfig, StationIpcError> {
     Ok(IpcConfig::new(Prefix::for_run(&format!("st-{name}"))?))
 }
 
+/// The iceoryx2 prefix of station `name`'s warm stage processes, `pg_sw-NAME_`: a domain
+/// of their own, so that restarting them (which clears their domain) never touches the
+/// station's request service.
+///
+/// # Errors
+/// A name that does not make a valid prefix (see [`crate::check_name`]).
+pub fn warm_prefix(name: &str) -> Result<Prefix, StationIpcError> {
+    Ok(Prefix::for_run(&format!("sw-{name}"))?)
+}
+
 /// The request-response service of station `name`.
 pub fn service_name(name: &str) -> String {
     format!("pushgrasp/station/{name}/plan")

@@ -17,7 +17,7 @@ pub mod metrics;
 pub mod service;
 pub mod wire;
 
-pub use backend::{Backend, BackendError, InProcessBackend};
+pub use backend::{Backend, BackendError, InProcessBackend, WarmBackend};
 pub use service::{
     Failure, Interface, Job, MAX_NAME_LEN, Planned, Planner, Station, StationConfig, check_name,
     event,

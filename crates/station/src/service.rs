@@ -358,12 +358,17 @@ impl Station {
                 .map(|(name, pid)| crate::wire::StageProcess { name, pid })
                 .collect(),
             http: s.http.lock().ok().and_then(|h| h.clone()),
+            problem: s.backend.problem(),
         }
     }
 
-    /// Whether the station takes requests and its backend is healthy.
-    pub fn healthy(&self) -> bool {
-        !self.shared.lock().closing && self.shared.backend.healthy()
+    /// Why the station cannot serve requests (shutting down, or its backend gave up), if it
+    /// cannot.
+    pub fn problem(&self) -> Option<String> {
+        if self.shared.lock().closing {
+            return Some("the station is shutting down".into());
+        }
+        self.shared.backend.problem()
     }
 
     /// The metrics in the Prometheus text format.

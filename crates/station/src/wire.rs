@@ -133,6 +133,9 @@ pub struct PlanParameters {
     pub no_stable_flush: bool,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stop: Option<String>,
+    /// `--policy`: the allocation policy (`fixed`, `prune`, ... as `plan --policy` takes it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub policy: Option<String>,
 }
 
 impl PlanParameters {
@@ -159,6 +162,7 @@ impl PlanParameters {
         push("seed", self.seed.map(|v| v.to_string()));
         push("invalid-shapes", self.invalid_shapes.clone());
         push("stop", self.stop.clone());
+        push("policy", self.policy.clone());
         if self.no_stable_flush {
             flags.push("--no-stable-flush".to_string());
         }
@@ -265,6 +269,10 @@ pub struct StationStatus {
     pub processes: Vec<StageProcess>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub http: Option<String>,
+    /// Why the station cannot serve requests (its stage processes hit their restart limit),
+    /// if it cannot.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub problem: Option<String>,
 }
 
 /// One stage process of the station.
@@ -282,6 +290,27 @@ pub enum WireError {
     TooLarge { len: usize, max: usize },
     #[error("not a station request: {0}")]
     Malformed(String),
+}
+
+/// A `plan --json` document (or a station answer's `result`) without what differs between
+/// runs of the same request: timings, run id and directory, the thread count and the
+/// station block. Two runs of one request, in any mode, give equal values.
+pub fn comparable_result(mut document: serde_json::Value) -> serde_json::Value {
+    if let Some(object) = document.as_object_mut() {
+        for key in [
+            "elapsed_s",
+            "evaluations_per_second",
+            "run_id",
+            "run_dir",
+            "station",
+        ] {
+            object.remove(key);
+        }
+        if let Some(params) = object.get_mut("params").and_then(|p| p.as_object_mut()) {
+            params.remove("threads");
+        }
+    }
+    document
 }
 
 /// Encodes a document as CBOR.
@@ -434,6 +463,7 @@ mod tests {
         let p = PlanParameters {
             rho: Some(0.1 + 0.2),
             stop: Some("window:20".into()),
+            policy: Some("prune:delta=0.1".into()),
             no_stable_flush: true,
             ..PlanParameters::default()
         };
@@ -444,6 +474,8 @@ mod tests {
                 "0.30000000000000004",
                 "--stop",
                 "window:20",
+                "--policy",
+                "prune:delta=0.1",
                 "--no-stable-flush"
             ]
         );

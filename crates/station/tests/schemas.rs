@@ -49,6 +49,7 @@ fn requests_and_answers_validate_against_their_schemas() {
         params: PlanParameters {
             seed: Some(3),
             stop: Some("window".into()),
+            policy: Some("prune".into()),
             ..PlanParameters::default()
         },
         deadline_ms: Some(100),
