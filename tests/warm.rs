@@ -236,6 +236,39 @@ fn perturb_killed_during_a_run_is_retried_once_with_the_same_result() {
 }
 
 #[test]
+fn a_stalled_aggregator_is_noticed_and_the_run_is_retried_with_the_same_result() {
+    let exe = PathBuf::from(env!("CARGO_BIN_EXE_pushgrasp"));
+    let id = format!("t{}-stall", std::process::id() % 100_000);
+    let mut config = WarmConfig::new(exe, Prefix::for_run(&id).unwrap(), 1);
+    // Below the floor: the limit becomes twice the lease timeout plus 5 s.
+    config.stall_limit = Duration::from_millis(1);
+    let mut pipeline = WarmPipeline::start(config).unwrap();
+    let request = request("l_bracket", params(4, 3000));
+    let mut stalling = run("aggregate-stalls", request.clone(), 1);
+    stalling.run_info.lease_timeout_ms = 500;
+    let victim = pid_of(&pipeline, "aggregate");
+    let mut stopped = false;
+    let finished = pipeline
+        .execute(&stalling, |_| {
+            if !stopped {
+                use nix::sys::signal::{Signal, kill};
+                kill(nix::unistd::Pid::from_raw(victim as i32), Signal::SIGSTOP).unwrap();
+                stopped = true;
+            }
+        })
+        .unwrap();
+    assert!(stopped);
+    assert_eq!(finished.result.report, direct(&request));
+    assert_ne!(
+        pid_of(&pipeline, "aggregate"),
+        victim,
+        "the stalled stage was replaced"
+    );
+    assert!(pipeline.health().restarts >= 1);
+    shut_down(pipeline);
+}
+
+#[test]
 fn a_bad_request_fails_its_run_with_the_planners_message_and_the_pipeline_goes_on() {
     let mut pipeline = start("bad", 1);
     let pids = pipeline.pids();

@@ -74,6 +74,12 @@ pub struct StationArgs {
     /// Seconds a worker may hold a lease before it is given to another worker.
     #[arg(long, default_value_t = 10.0, value_name = "S")]
     pub lease_timeout: f64,
+
+    /// Warm backend: a request whose run brings no news (model, progress, result) for this
+    /// many seconds is stalled: every stage process is started again and the request is
+    /// retried once. At least twice the lease timeout plus 5 s.
+    #[arg(long, default_value_t = 60.0, value_name = "S")]
+    pub stall_limit: f64,
 }
 
 /// `station --backend`.
@@ -168,6 +174,11 @@ fn serve(args: &StationArgs) -> Result<()> {
             "--lease-timeout must be a positive number of seconds"
         ));
     }
+    if !(args.stall_limit.is_finite() && args.stall_limit > 0.0) {
+        bail!(input_error(
+            "--stall-limit must be a positive number of seconds"
+        ));
+    }
     if args.queue == 0 {
         bail!(input_error("--queue must be at least 1"));
     }
@@ -190,6 +201,7 @@ fn serve(args: &StationArgs) -> Result<()> {
             let prefix = pushgrasp_station::ipc::warm_prefix(&args.name)?;
             let mut config = pushgrasp_run::WarmConfig::new(exe, prefix, workers);
             config.restart.max_per_minute = args.restart_limit;
+            config.stall_limit = Duration::from_secs_f64(args.stall_limit);
             let warm = pushgrasp_run::WarmHandle::start(config)
                 .context("starting the station's stage processes")?;
             Box::new(pushgrasp_station::WarmBackend::new(warm))

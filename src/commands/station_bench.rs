@@ -3,7 +3,7 @@
 //! requests with the station's resident memory, each answer compared with one-shot `plan`'s;
 //! `--kill-workers K`: K worker processes SIGKILLed at random moments during the soak.
 
-use std::io::{BufRead, BufReader};
+use std::io::{BufRead, BufReader, Write};
 use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -11,6 +11,10 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result, bail};
 use pushgrasp_station::{PlanCall, StationRequest, StationResponse};
+
+/// The longest one request may take (a planned request takes milliseconds; a station that
+/// stops answering fails the bench instead of hanging it).
+const REQUEST_LIMIT: Duration = Duration::from_secs(60);
 
 /// A station child process for the bench (killed when dropped).
 struct BenchStation {
@@ -20,7 +24,14 @@ struct BenchStation {
 }
 
 impl BenchStation {
-    fn start(exe: &std::path::Path, workers: usize, restart_limit: usize) -> Result<BenchStation> {
+    /// Starts the station; its JSON Lines event log goes to `event_log` (kept when the bench
+    /// fails, to see what the station did).
+    fn start(
+        exe: &std::path::Path,
+        workers: usize,
+        restart_limit: usize,
+        event_log: &std::path::Path,
+    ) -> Result<BenchStation> {
         let name = format!("bench-{}", std::process::id());
         let mut child = Command::new(exe)
             .args(["station", "--name", &name, "--http", "127.0.0.1:0"])
@@ -39,10 +50,13 @@ impl BenchStation {
             .spawn()
             .context("starting the station")?;
         let stderr = child.stderr.take().context("the station's stderr")?;
+        let mut log = std::fs::File::create(event_log)
+            .with_context(|| format!("creating {}", event_log.display()))?;
         let (tx, rx) = std::sync::mpsc::channel();
         std::thread::spawn(move || {
             let mut sent = false;
             for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                let _ = writeln!(log, "{line}");
                 if !sent
                     && let Ok(v) = serde_json::from_str::<serde_json::Value>(&line)
                     && v["type"] == "listening"
@@ -153,7 +167,7 @@ fn ipc_answer(
     request: &StationRequest,
 ) -> Result<(f64, serde_json::Value)> {
     let start = Instant::now();
-    match client.call(request, Duration::from_secs(600))? {
+    match client.call(request, REQUEST_LIMIT)? {
         StationResponse::Planned { result, .. } => {
             Ok((start.elapsed().as_secs_f64() * 1000.0, result))
         }
@@ -281,6 +295,7 @@ pub fn run(settings: &Settings) -> Result<()> {
     let mut latencies = Vec::new();
     let mut reference = None;
     let start = Instant::now();
+    eprintln!("bench: {} one-shot plans", requests.min(50));
     for _ in 0..requests.min(50) {
         let t = Instant::now();
         let o = Command::new(&exe)
@@ -301,8 +316,51 @@ pub fn run(settings: &Settings) -> Result<()> {
     rows.push(row("one-shot plan", 1, latencies, start.elapsed()));
     let reference = reference.context("no one-shot plan ran")?;
     // Room for every kill within a minute, beyond the usual limit.
-    let station = BenchStation::start(&exe, workers, 20 + kills)?;
-    let request = call_of(&part);
+    let event_log = dir.join("station-events.jsonl");
+    let station = BenchStation::start(&exe, workers, 20 + kills, &event_log)?;
+    let measured = measure_station(&station, &part, &reference, requests, soak, kills);
+    station.stop()?;
+    let (rows_of_station, soak_report) = measured
+        .with_context(|| format!("the station's event log is kept in {}", event_log.display()))?;
+    rows.extend(rows_of_station);
+    let _ = std::fs::remove_dir_all(&dir);
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({ "rows": rows, "soak": soak_report, "workers": workers })
+        );
+        return Ok(());
+    }
+    println!(
+        "l_bracket from a polygon file, default parameters, {workers} worker process(es) of the warm backend, no cache"
+    );
+    println!(
+        "{:<20} {:>7} {:>8} {:>9} {:>9} {:>10}",
+        "", "clients", "requests", "p50 ms", "p99 ms", "req/s"
+    );
+    for r in &rows {
+        println!(
+            "{:<20} {:>7} {:>8} {:>9.2} {:>9.2} {:>10.1}",
+            r.what, r.clients, r.requests, r.p50_ms, r.p99_ms, r.requests_per_second
+        );
+    }
+    if let Some(s) = soak_report {
+        println!("soak: {s}");
+    }
+    Ok(())
+}
+
+/// The station's rows (sequential and concurrent clients over each interface) and the soak.
+fn measure_station(
+    station: &BenchStation,
+    part: &serde_json::Value,
+    reference: &serde_json::Value,
+    requests: usize,
+    soak: usize,
+    kills: usize,
+) -> Result<(Vec<Row>, Option<serde_json::Value>)> {
+    let mut rows = Vec::new();
+    let request = call_of(part);
     let body = match &request {
         StationRequest::Plan(call) => serde_json::to_string(call)?,
         _ => unreachable!("a plan request"),
@@ -310,6 +368,11 @@ pub fn run(settings: &Settings) -> Result<()> {
     for clients in [1usize, 4, 16] {
         for over_http in [false, true] {
             let per_client = requests.div_ceil(clients);
+            eprintln!(
+                "bench: {} station requests over {} from {clients} client(s)",
+                per_client * clients,
+                if over_http { "HTTP" } else { "iceoryx2" }
+            );
             let start = Instant::now();
             let latencies: Vec<f64> = std::thread::scope(|scope| -> Result<Vec<f64>> {
                 let handles: Vec<_> = (0..clients)
@@ -321,6 +384,7 @@ pub fn run(settings: &Settings) -> Result<()> {
                             if over_http {
                                 let agent: ureq::Agent = ureq::Agent::config_builder()
                                     .http_status_as_error(false)
+                                    .timeout_global(Some(REQUEST_LIMIT))
                                     .build()
                                     .into();
                                 for _ in 0..per_client {
@@ -368,11 +432,12 @@ pub fn run(settings: &Settings) -> Result<()> {
             std::thread::spawn(move || kill_workers(&name, kills, soak, seed, &done, &over))
         });
         let start = Instant::now();
+        eprintln!("bench: soak of {soak} requests, {kills} worker kill(s)");
         for i in 0..soak {
             match ipc_answer(&client, &request) {
                 Ok((ms, answer)) => {
                     latencies.push(ms);
-                    if pushgrasp_station::wire::comparable_result(answer) == reference {
+                    if pushgrasp_station::wire::comparable_result(answer) == *reference {
                         identical += 1;
                     }
                 }
@@ -412,30 +477,5 @@ pub fn run(settings: &Settings) -> Result<()> {
             "p50_ms": r.p50_ms, "p99_ms": r.p99_ms, "requests_per_second": r.requests_per_second,
         }));
     }
-    station.stop()?;
-    let _ = std::fs::remove_dir_all(&dir);
-    if json {
-        println!(
-            "{}",
-            serde_json::json!({ "rows": rows, "soak": soak_report, "workers": workers })
-        );
-        return Ok(());
-    }
-    println!(
-        "l_bracket from a polygon file, default parameters, {workers} worker process(es) of the warm backend, no cache"
-    );
-    println!(
-        "{:<20} {:>7} {:>8} {:>9} {:>9} {:>10}",
-        "", "clients", "requests", "p50 ms", "p99 ms", "req/s"
-    );
-    for r in &rows {
-        println!(
-            "{:<20} {:>7} {:>8} {:>9.2} {:>9.2} {:>10.1}",
-            r.what, r.clients, r.requests, r.p50_ms, r.p99_ms, r.requests_per_second
-        );
-    }
-    if let Some(s) = soak_report {
-        println!("soak: {s}");
-    }
-    Ok(())
+    Ok((rows, soak_report))
 }

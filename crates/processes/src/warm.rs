@@ -37,8 +37,8 @@ use crate::supervisor::{PlanPorts, describe, plan_ports};
 /// How long the processes may take to open their ports.
 const STARTUP_LIMIT: Duration = Duration::from_secs(30);
 
-/// How long the stages may take to publish the object model of a run.
-const MODEL_LIMIT: Duration = Duration::from_secs(30);
+/// Added to twice the lease timeout for the smallest stall limit.
+const STALL_MARGIN: Duration = Duration::from_secs(5);
 
 /// When and how often a stage process that died is started again.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -73,6 +73,11 @@ pub struct WarmOptions {
     /// How long stages get to end a run, or to finish their logs when stopped.
     pub stop_grace: Duration,
     pub restart: RestartPolicy,
+    /// A run that gets no message of its own (model, progress, stop, result) for this
+    /// long is stalled: it fails, and every process is started again (counted as a
+    /// restart). Never less than twice the run's lease timeout plus 5 s, so that a
+    /// hung worker is left to its lease timeout first.
+    pub stall_limit: Duration,
 }
 
 /// One run for the warm processes.
@@ -174,6 +179,8 @@ pub struct WarmSupervisor {
     restarts: u64,
     restart_times: VecDeque<Instant>,
     failed: Option<String>,
+    /// Why the last run stalled: every process is started again before the next run.
+    stalled: Option<String>,
 }
 
 impl std::fmt::Debug for WarmSupervisor {
@@ -213,6 +220,7 @@ impl WarmSupervisor {
             restarts: 0,
             restart_times: VecDeque::new(),
             failed: None,
+            stalled: None,
         };
         if let Err(e) = supervisor.start_generation() {
             supervisor.stop_generation();
@@ -435,6 +443,9 @@ impl WarmSupervisor {
         if self.generation.ports.is_none() {
             dead_other.get_or_insert_with(|| "the pipeline is stopped".into());
         }
+        if let Some(why) = self.stalled.take() {
+            dead_other.get_or_insert(why);
+        }
         if let Some(why) = dead_other {
             let wait = self.allow_restart(&why)?;
             self.stop_generation();
@@ -628,6 +639,11 @@ impl WarmSupervisor {
             let mut replacements: Vec<(Instant, u64)> = Vec::new();
             let mut deadline_sent = false;
             let mut last_check = Instant::now();
+            let stall_limit = self
+                .options
+                .stall_limit
+                .max(Duration::from_millis(run.run_info.lease_timeout_ms) * 2 + STALL_MARGIN);
+            let mut last_news = Instant::now();
             loop {
                 let sleep = sleep_before_deadline(run.deadline, deadline_sent);
                 let fired = match attached.wait(sleep)? {
@@ -646,6 +662,7 @@ impl WarmSupervisor {
                         && plan.admit(&message, &bytes)?
                     {
                         model = m.to_model().ok();
+                        last_news = Instant::now();
                         log_scene(plan, model.as_ref(), None)?;
                     }
                 }
@@ -658,6 +675,7 @@ impl WarmSupervisor {
                     if !plan.admit(&message, &bytes)? {
                         continue;
                     }
+                    last_news = Instant::now();
                     match &message.event {
                         Event::Progress(p) => {
                             on_progress(p);
@@ -700,11 +718,13 @@ impl WarmSupervisor {
                     let _ = control_out.send(&message[0].bytes);
                     deadline_sent = true;
                 }
-                if model.is_none() && started.elapsed() > MODEL_LIMIT {
-                    return Err(ProcessError::Failed(format!(
-                        "the stages did not start the run: no object model after {} s",
-                        MODEL_LIMIT.as_secs()
-                    )));
+                if last_news.elapsed() > stall_limit {
+                    let why = format!(
+                        "the run stalled: no model, progress or result for {} s",
+                        stall_limit.as_secs()
+                    );
+                    self.stalled = Some(why.clone());
+                    return Err(ProcessError::PeerDied(why));
                 }
                 let now = Instant::now();
                 let due: Vec<u64> = replacements

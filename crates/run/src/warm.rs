@@ -49,11 +49,14 @@ pub struct WarmConfig {
     /// request with a photo are the largest). The services are created once;
     /// their samples grow on demand up to this.
     pub max_message_bytes: usize,
+    /// A run with no news (model, progress, result) for this long fails and every
+    /// process is started again; see [`WarmOptions::stall_limit`].
+    pub stall_limit: Duration,
 }
 
 impl WarmConfig {
     /// Defaults: [`RestartPolicy::default`], 5 s stop grace, messages up to
-    /// [`IpcConfig::DEFAULT_MAX_PAYLOAD`].
+    /// [`IpcConfig::DEFAULT_MAX_PAYLOAD`], a 60 s stall limit.
     pub fn new(exe: PathBuf, prefix: Prefix, workers: u32) -> WarmConfig {
         WarmConfig {
             exe,
@@ -62,6 +65,7 @@ impl WarmConfig {
             restart: RestartPolicy::default(),
             stop_grace: Duration::from_secs(5),
             max_message_bytes: IpcConfig::DEFAULT_MAX_PAYLOAD,
+            stall_limit: Duration::from_secs(60),
         }
     }
 
@@ -112,6 +116,7 @@ impl WarmPipeline {
             workers: config.workers.max(1),
             stop_grace: config.stop_grace,
             restart: config.restart,
+            stall_limit: config.stall_limit,
         };
         Ok(WarmPipeline {
             supervisor: WarmSupervisor::start(options).map_err(failure)?,
