@@ -5,10 +5,13 @@
 //! Every test uses its own run ids and prefixes.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 
-use std::io::{BufRead, BufReader};
+mod common;
+
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Command, Output};
 use std::time::{Duration, Instant};
+
+use common::{Running, files_starting_with, pids_with_env, prefix_env, supervisor_env};
 
 use pushgrasp_events::{Event, encode};
 use pushgrasp_ipc::{IpcConfig, Prefix};
@@ -67,55 +70,6 @@ fn reference() -> String {
     result_of(&o.stdout)
 }
 
-/// Pids of live (not zombie) processes whose environment has `NAME=value`.
-fn pids_with_env(var: &str) -> Vec<i32> {
-    let mut pids = Vec::new();
-    for entry in std::fs::read_dir("/proc").unwrap().filter_map(|e| e.ok()) {
-        let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else {
-            continue;
-        };
-        let Ok(environ) = std::fs::read(entry.path().join("environ")) else {
-            continue;
-        };
-        let zombie = std::fs::read_to_string(entry.path().join("stat"))
-            .map(|s| {
-                s.rsplit(')')
-                    .next()
-                    .unwrap_or("")
-                    .trim_start()
-                    .starts_with('Z')
-            })
-            .unwrap_or(true);
-        if !zombie && environ.split(|&b| b == 0).any(|v| v == var.as_bytes()) {
-            pids.push(pid);
-        }
-    }
-    pids
-}
-
-/// Every file of any prefix that starts with `head`, in /dev/shm and the private root.
-fn files_starting_with(head: &str) -> Vec<PathBuf> {
-    let root = pushgrasp_ipc::default_root();
-    let mut out = Vec::new();
-    let dirs = [
-        PathBuf::from("/dev/shm"),
-        root.clone(),
-        root.join("services"),
-        root.join("nodes"),
-    ];
-    for dir in dirs {
-        let Ok(rd) = std::fs::read_dir(&dir) else {
-            continue;
-        };
-        for e in rd.filter_map(|e| e.ok()) {
-            if e.file_name().to_string_lossy().starts_with(head) {
-                out.push(e.path());
-            }
-        }
-    }
-    out
-}
-
 fn leftovers_of_prefix_id(id: &str) -> Vec<PathBuf> {
     let cfg = IpcConfig::new(Prefix::for_run(id).unwrap());
     let mut left = pushgrasp_ipc::leftover_files(&cfg).unwrap();
@@ -123,83 +77,11 @@ fn leftovers_of_prefix_id(id: &str) -> Vec<PathBuf> {
     left
 }
 
-/// A recorded long run in the background, reading its JSON progress lines.
-struct Running {
-    child: Child,
-    stdout: std::thread::JoinHandle<Vec<u8>>,
-    stderr: std::thread::JoinHandle<Vec<String>>,
-    progress: std::sync::mpsc::Receiver<u64>,
-}
-
+/// `pushgrasp <args> --json` in the background.
 fn start(args: &[&str]) -> Running {
-    let mut child = bin()
-        .args(args)
-        .args(["--json"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let (tx, progress) = std::sync::mpsc::channel();
-    let err = child.stderr.take().unwrap();
-    let stderr = std::thread::spawn(move || {
-        let mut lines = Vec::new();
-        for line in BufReader::new(err).lines().map_while(Result::ok) {
-            if let Ok(v) = serde_json::from_str::<serde_json::Value>(&line)
-                && let Some(done) = v["data"]["done"].as_u64()
-            {
-                let _ = tx.send(done);
-            }
-            lines.push(line);
-        }
-        lines
-    });
-    let mut out = child.stdout.take().unwrap();
-    let stdout = std::thread::spawn(move || {
-        let mut bytes = Vec::new();
-        std::io::Read::read_to_end(&mut out, &mut bytes).unwrap();
-        bytes
-    });
-    Running {
-        child,
-        stdout,
-        stderr,
-        progress,
-    }
-}
-
-impl Running {
-    fn wait_for_progress(&self, done: u64) {
-        let deadline = Instant::now() + Duration::from_secs(60);
-        while Instant::now() < deadline {
-            match self.progress.recv_timeout(Duration::from_secs(1)) {
-                Ok(d) if d >= done => return,
-                Ok(_) | Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
-                Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
-            }
-        }
-        panic!("the run did not reach {done} perturbations");
-    }
-
-    /// Waits at most `limit`; kills the run if it takes longer (a hang is a failure).
-    fn finish(mut self, limit: Duration) -> (std::process::ExitStatus, Vec<u8>, String) {
-        let deadline = Instant::now() + limit;
-        let status = loop {
-            if let Some(s) = self.child.try_wait().unwrap() {
-                break s;
-            }
-            if Instant::now() > deadline {
-                let _ = self.child.kill();
-                let _ = self.child.wait();
-                panic!("the run hung for more than {limit:?}");
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        };
-        (
-            status,
-            self.stdout.join().unwrap(),
-            self.stderr.join().unwrap().join("\n"),
-        )
-    }
+    let mut command = bin();
+    command.args(args).args(["--json"]);
+    Running::spawn(command)
 }
 
 #[test]
@@ -228,14 +110,19 @@ fn run_ids_that_a_filter_would_merge_run_side_by_side() {
 #[test]
 fn a_second_start_of_a_live_run_id_is_refused() {
     let id = unique("live");
-    let first = start(&[&LONG_RUN[..], &["--run-id", &id]].concat());
+    let mut first = start(&[&LONG_RUN[..], &["--run-id", &id]].concat());
     first.wait_for_progress(50);
-    let started = Instant::now();
+    // The first run cannot end while its workers are frozen.
+    let frozen = first.freeze_workers(&supervisor_env(first.child.id()), 2);
     let second = pushgrasp(&["plan", "--shape", "plug", "-n", "50", "-q", "--run-id", &id]);
     let stderr = String::from_utf8_lossy(&second.stderr);
     assert_eq!(second.status.code(), Some(1), "{stderr}");
     assert!(stderr.contains("already in use by a live run"), "{stderr}");
-    assert!(started.elapsed() < Duration::from_secs(5));
+    assert!(
+        first.is_live(),
+        "the first run ended during the second start"
+    );
+    frozen.thaw();
     let (status, stdout, stderr) = first.finish(Duration::from_secs(120));
     assert!(status.success(), "{stderr}");
     assert_eq!(result_of(&stdout), reference());
@@ -284,7 +171,7 @@ fn a_foreign_or_forged_plan_result_on_the_control_service_is_logged_and_ignored(
     forged.stage = pushgrasp_events::Stage::Worker;
     let forged_bytes = encode(&forged, &foreign.event);
 
-    let run = start(
+    let mut run = start(
         &[
             &LONG_RUN[..],
             &["--ipc-prefix", &id, "--run-id", &id, "--record"],
@@ -293,6 +180,10 @@ fn a_foreign_or_forged_plan_result_on_the_control_service_is_logged_and_ignored(
         .concat(),
     );
     run.wait_for_progress(50);
+    // Sent while the run cannot end, so the plan process reads every sample before the
+    // run's own result (on which it stops reading). With nothing else on the control topic
+    // meanwhile, its buffer (newest samples win) keeps at least one of each kind.
+    let frozen = run.freeze_workers(&prefix_env(&id), 2);
     {
         let cfg = IpcConfig::new(Prefix::for_run(&id).unwrap()).with_workers(2);
         let node =
@@ -310,6 +201,8 @@ fn a_foreign_or_forged_plan_result_on_the_control_service_is_logged_and_ignored(
             assert_eq!(sent, 3);
         }
     }
+    assert!(run.is_live(), "the run ended while its workers were frozen");
+    frozen.thaw();
     let (status, stdout, stderr) = run.finish(Duration::from_secs(120));
     assert!(status.success(), "{stderr}");
     assert_eq!(
@@ -353,29 +246,21 @@ fn orphans_of_a_killed_plan_exit_and_remove_the_run_promptly() {
     let mut times = Vec::new();
     for (trial, delay) in delays_ms.into_iter().enumerate() {
         let id = unique(&format!("orphan{trial}"));
-        let mut child = bin()
-            .args(LONG_RUN)
-            .args(["-q", "--ipc-prefix", &id, "--run-id", &id])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
-        let supervisor = format!("PUSHGRASP_SUPERVISOR_PID={}", child.id());
-        if trial == last {
-            // In the middle of the run: once the workers have folded results.
-            let started = Instant::now();
-            while started.elapsed() < Duration::from_secs(30)
-                && pids_with_env(&supervisor).len() < 5
-            {
-                std::thread::sleep(Duration::from_millis(10));
-            }
-            std::thread::sleep(Duration::from_millis(500));
+        let mut run = start(&[&LONG_RUN[..], &["--ipc-prefix", &id, "--run-id", &id]].concat());
+        let supervisor = supervisor_env(run.child.id());
+        let frozen = if trial == last {
+            // In the middle of the run, once the workers have folded results, and killed
+            // while the run is live: its workers are frozen around the kill.
+            run.wait_for_progress(150);
+            Some(run.freeze_workers(&supervisor, 2))
         } else {
             std::thread::sleep(Duration::from_millis(delay));
-        }
-        child.kill().unwrap();
+            None
+        };
+        run.child.kill().unwrap();
         let killed = Instant::now();
-        child.wait().unwrap();
+        run.child.wait().unwrap();
+        drop(frozen);
         let (mut stages, mut left) = (Vec::new(), Vec::new());
         while killed.elapsed() < Duration::from_secs(10) {
             stages = pids_with_env(&supervisor);
@@ -422,12 +307,15 @@ fn global_segment(id: &str) -> PathBuf {
 fn the_global_management_segment_is_private_while_a_run_lives() {
     use std::os::unix::fs::PermissionsExt;
     let id = unique("mode");
-    let run = start(&[&LONG_RUN[..], &["--ipc-prefix", &id]].concat());
+    let mut run = start(&[&LONG_RUN[..], &["--ipc-prefix", &id]].concat());
     run.wait_for_progress(50);
+    // Read while the run is live: its workers are frozen around the read.
+    let frozen = run.freeze_workers(&prefix_env(&id), 2);
     let mode = std::fs::metadata(global_segment(&id))
         .unwrap()
         .permissions()
         .mode();
+    frozen.thaw();
     let (status, _, stderr) = run.finish(Duration::from_secs(120));
     assert!(status.success(), "{stderr}");
     assert_eq!(mode & 0o777, 0o600, "mode {:o}", mode & 0o777);

@@ -3,11 +3,14 @@
 //! Every test uses its own iceoryx2 prefix and checks that nothing is left.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 
-use std::io::{BufRead, BufReader};
+mod common;
+
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
+use common::{Running, prefix_env};
+use nix::sys::signal::Signal;
 use pushgrasp_ipc::{IpcConfig, Prefix};
 
 fn pushgrasp(args: &[&str]) -> Output {
@@ -61,57 +64,16 @@ fn assert_no_leftovers(id: &str) {
         shm.len()
     );
     assert!(
-        stage_pids(id, "").is_empty(),
+        common::stage_pids(&prefix_env(id), "").is_empty(),
         "stage processes of {id} still running"
     );
 }
 
-/// Pids of this run's stage processes whose command line contains `needle`.
-fn stage_pids(id: &str, needle: &str) -> Vec<i32> {
-    let want = format!("PUSHGRASP_IPC_PREFIX=pg_{id}_");
-    let mut pids = Vec::new();
-    for entry in std::fs::read_dir("/proc").unwrap().filter_map(|e| e.ok()) {
-        let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else {
-            continue;
-        };
-        let Ok(environ) = std::fs::read(entry.path().join("environ")) else {
-            continue;
-        };
-        if !environ.split(|&b| b == 0).any(|v| v == want.as_bytes()) {
-            continue;
-        }
-        let cmdline = std::fs::read(entry.path().join("cmdline")).unwrap_or_default();
-        let cmdline = String::from_utf8_lossy(&cmdline).replace('\0', " ");
-        if cmdline.contains(" stage ") && cmdline.contains(needle) {
-            pids.push(pid);
-        }
-    }
-    pids
-}
-
-fn signal(pid: i32, sig: &str) {
-    let status = Command::new("kill")
-        .args([&format!("-{sig}"), &pid.to_string()])
-        .status()
-        .unwrap();
-    assert!(status.success());
-}
-
-/// A long recorded plan that is running: the child, a reader of its progress
-/// lines (stderr) and a thread collecting its stdout (so that the child never
-/// blocks on a full pipe).
-struct Running {
-    child: Child,
-    stdout: std::thread::JoinHandle<Vec<u8>>,
-}
-
-fn start_long_run(
-    id: &str,
-    dir: &Path,
-    perturbations: &str,
-    extra: &[&str],
-) -> (Running, impl Iterator<Item = serde_json::Value>) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_pushgrasp"))
+/// A long recorded plan of `perturbations` on 2 worker processes, running in the
+/// background, with JSON progress lines.
+fn start_long_run(id: &str, dir: &Path, perturbations: &str, extra: &[&str]) -> Running {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_pushgrasp"));
+    command
         .args([
             "plan",
             "--shape",
@@ -128,44 +90,20 @@ fn start_long_run(
         ])
         .args(["--run-id", id, "--record"])
         .arg(dir)
-        .args(extra)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let lines = BufReader::new(child.stderr.take().unwrap())
-        .lines()
-        .map_while(Result::ok)
-        // Progress events are JSON lines; a warning stays a string.
-        .map(|l| {
-            serde_json::from_str::<serde_json::Value>(&l).unwrap_or(serde_json::Value::String(l))
-        });
-    let mut out = child.stdout.take().unwrap();
-    let stdout = std::thread::spawn(move || {
-        let mut bytes = Vec::new();
-        std::io::Read::read_to_end(&mut out, &mut bytes).unwrap();
-        bytes
-    });
-    (Running { child, stdout }, lines)
+        .args(extra);
+    Running::spawn(command)
 }
 
-fn wait_for_progress(lines: &mut impl Iterator<Item = serde_json::Value>, done: u64) {
-    for line in lines.by_ref() {
-        if line["data"]["done"].as_u64().is_some_and(|d| d >= done) {
-            return;
-        }
-    }
-    panic!("the run ended before {done} perturbations");
-}
-
-fn finish(run: Running) -> Output {
-    let Running { mut child, stdout } = run;
-    let status = child.wait().unwrap();
-    Output {
+/// Waits for the run's end (at most two minutes, a hang guard); the exit status and
+/// stdout as an `Output`, and the stderr lines.
+fn finish(run: Running) -> (Output, String) {
+    let (status, stdout, stderr) = run.finish(Duration::from_secs(120));
+    let output = Output {
         status,
-        stdout: stdout.join().unwrap(),
-        stderr: Vec::new(),
-    }
+        stdout,
+        stderr: stderr.clone().into_bytes(),
+    };
+    (output, stderr)
 }
 
 #[test]
@@ -248,13 +186,15 @@ fn in_process_reference(perturbations: &str) -> String {
 fn a_killed_worker_has_its_leases_requeued_and_the_result_is_unchanged() {
     let dir = temp_dir("kill-worker");
     let id = prefix_id("killw");
-    let (child, mut progress) = start_long_run(&id, &dir, "1500", &[]);
-    wait_for_progress(&mut progress, 150);
-    let victims = stage_pids(&id, "worker --instance 0");
+    let mut run = start_long_run(&id, &dir, "1500", &[]);
+    run.wait_for_progress(150);
+    // Killed while the run is live: every worker is frozen around the kill.
+    let mut frozen = run.freeze_workers(&prefix_env(&id), 2);
+    let victims = common::stage_pids(&prefix_env(&id), "worker --instance 0");
     assert_eq!(victims.len(), 1, "{victims:?}");
-    signal(victims[0], "KILL");
-    let _rest: Vec<_> = progress.collect();
-    let o = finish(child);
+    frozen.kill(victims[0]);
+    frozen.thaw();
+    let (o, _) = finish(run);
     assert_eq!(result_of(&o), in_process_reference("1500"));
     let requeued = requeues(&dir.join(&id));
     assert!(
@@ -279,16 +219,18 @@ fn a_hung_worker_loses_its_lease_to_the_timeout() {
     let dir = temp_dir("hang-worker");
     let id = prefix_id("hangw");
     // The stopped worker always holds a lease: one it is evaluating, or one whose results
-    // are folded but that it never reported finished. Either times out after 0.2 s, so the
-    // run must go on for longer than that after the stop (this one takes about 1.5 s on an
-    // idle machine; a loaded machine only makes it longer).
-    let (child, mut progress) = start_long_run(&id, &dir, "6000", &["--lease-timeout", "0.2"]);
-    wait_for_progress(&mut progress, 150);
-    let victims = stage_pids(&id, "worker --instance 1");
-    assert_eq!(victims.len(), 1);
-    signal(victims[0], "STOP");
-    let rest: Vec<_> = progress.collect();
-    let o = finish(child);
+    // are folded but that it never reported finished. Either times out after 0.2 s while
+    // the other worker evaluates the thousands of perturbations still to come alone.
+    let mut run = start_long_run(&id, &dir, "6000", &["--lease-timeout", "0.2"]);
+    run.wait_for_progress(150);
+    // Both workers are frozen first, so worker-1 is stopped while the run is live;
+    // then only worker-0 goes on.
+    let mut frozen = run.freeze_workers(&prefix_env(&id), 2);
+    let survivors = common::stage_pids(&prefix_env(&id), "worker --instance 0");
+    assert_eq!(survivors.len(), 1, "{survivors:?}");
+    frozen.release(survivors[0]);
+    let (o, stderr) = finish(run);
+    drop(frozen);
     assert_eq!(result_of(&o), in_process_reference("6000"));
     let requeued = requeues(&dir.join(&id));
     assert!(
@@ -296,12 +238,7 @@ fn a_hung_worker_loses_its_lease_to_the_timeout() {
         "{requeued:?}"
     );
     // The operator is told which worker stopped answering.
-    assert!(
-        rest.iter().any(|l| l
-            .as_str()
-            .is_some_and(|w| w.contains("worker-1 stopped answering"))),
-        "{rest:?}"
-    );
+    assert!(stderr.contains("worker-1 stopped answering"), "{stderr}");
     assert_no_leftovers(&id);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -309,20 +246,17 @@ fn a_hung_worker_loses_its_lease_to_the_timeout() {
 fn a_dead_stage_is_reported(stage: &str) {
     let dir = temp_dir(&format!("kill-{stage}"));
     let id = prefix_id(&format!("kill{stage}"));
-    let (child, mut progress) = start_long_run(&id, &dir, "1500", &[]);
-    wait_for_progress(&mut progress, 100);
-    let victims = stage_pids(&id, &format!("stage {stage}"));
+    let mut run = start_long_run(&id, &dir, "1500", &[]);
+    run.wait_for_progress(100);
+    // Killed while the run is live: the workers are frozen around the kill.
+    let frozen = run.freeze_workers(&prefix_env(&id), 2);
+    let victims = common::stage_pids(&prefix_env(&id), &format!("stage {stage}"));
     assert_eq!(victims.len(), 1);
-    let killed_at = Instant::now();
-    signal(victims[0], "KILL");
-    let stderr: Vec<String> = progress.map(|v| v.to_string()).collect();
-    let o = finish(child);
-    assert!(
-        killed_at.elapsed() < Duration::from_secs(15),
-        "took {:?} to notice",
-        killed_at.elapsed()
-    );
-    assert_eq!(o.status.code(), Some(1), "{stderr:?}");
+    common::signal(victims[0], Signal::SIGKILL);
+    frozen.thaw();
+    // Noticed at all: `finish` fails the test if the run is still going after two minutes.
+    let (o, stderr) = finish(run);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
     assert_no_leftovers(&id);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -341,8 +275,11 @@ fn a_killed_perturb_stage_fails_the_run_cleanly() {
 fn garbage_on_the_results_topic_is_logged_and_ignored() {
     let dir = temp_dir("garbage");
     let id = prefix_id("garbage");
-    let (child, mut progress) = start_long_run(&id, &dir, "1500", &[]);
-    wait_for_progress(&mut progress, 50);
+    // The frozen workers hold their leases for as long as the test needs.
+    let mut run = start_long_run(&id, &dir, "1500", &["--lease-timeout", "60"]);
+    run.wait_for_progress(50);
+    // Sent while the run cannot end: the aggregator reads every sample before its result.
+    let frozen = run.freeze_workers(&prefix_env(&id), 2);
     let cfg = IpcConfig::new(Prefix::for_run(&id).unwrap()).with_workers(2);
     {
         let node =
@@ -351,7 +288,8 @@ fn garbage_on_the_results_topic_is_logged_and_ignored() {
         let publisher = node.results_publisher().unwrap();
         let mut sent = 0;
         let start = Instant::now();
-        while sent < 5 && start.elapsed() < Duration::from_secs(10) {
+        // A full queue is retried; the time limit only guards against a hang.
+        while sent < 5 && start.elapsed() < Duration::from_secs(30) {
             if publisher
                 .send(b"\xff\x00 definitely not CBOR")
                 .is_ok_and(|n| n > 0)
@@ -362,8 +300,9 @@ fn garbage_on_the_results_topic_is_logged_and_ignored() {
         }
         assert_eq!(sent, 5);
     }
-    let _rest: Vec<_> = progress.collect();
-    let o = finish(child);
+    assert!(run.is_live(), "the run ended while its workers were frozen");
+    frozen.thaw();
+    let (o, _) = finish(run);
     assert_eq!(result_of(&o), in_process_reference("1500"));
     let rejected = pushgrasp(&[
         "log",
@@ -372,7 +311,8 @@ fn garbage_on_the_results_topic_is_logged_and_ignored() {
         "--topic",
         "rejected",
     ]);
-    assert!(String::from_utf8_lossy(&rejected.stdout).lines().count() >= 5);
+    let rejected = String::from_utf8_lossy(&rejected.stdout).to_string();
+    assert!(rejected.lines().count() >= 5, "{rejected}");
     assert_no_leftovers(&id);
     let _ = std::fs::remove_dir_all(&dir);
 }

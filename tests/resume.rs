@@ -4,9 +4,14 @@
 //! stopped worker is reported. `scripts/soak-resume.sh` runs the random version 100 times.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
+
+use common::{Running, supervisor_env};
+use pushgrasp_ipc::Prefix;
 
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_pushgrasp"))
@@ -27,7 +32,7 @@ fn unique(test: &str) -> String {
     format!("r{}-{test}", std::process::id() % 100_000)
 }
 
-const RUN: [&str; 11] = [
+const RUN: [&str; 10] = [
     "plan",
     "--shape",
     "plug",
@@ -37,7 +42,6 @@ const RUN: [&str; 11] = [
     "1500",
     "--workers",
     "2",
-    "-q",
     "--json",
 ];
 
@@ -52,74 +56,50 @@ fn resume(run: &Path) -> serde_json::Value {
     serde_json::from_slice(&o.stdout).unwrap()
 }
 
-/// The plan report of an uninterrupted recorded run.
+/// The plan report of an uninterrupted recorded run into `dir`. Its run id names the
+/// directory: two tests computing their references at once must not share a live run id.
 fn reference(dir: &Path) -> serde_json::Value {
-    let id = unique("reference");
+    let id = format!("reference-{}", dir.file_name().unwrap().to_string_lossy());
     let o = pushgrasp(
         &[
             &RUN[..],
-            &["--record", dir.to_str().unwrap(), "--run-id", &id],
+            &["-q", "--record", dir.to_str().unwrap(), "--run-id", &id],
         ]
         .concat(),
     );
-    assert!(o.status.success());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let doc = resume(&dir.join(&id));
     assert_eq!(doc["already_complete"], true);
     doc["report"].clone()
 }
 
-/// Pids of the stages of the `plan` process `supervisor` whose command line has `needle`.
 fn stages_of(supervisor: u32, needle: &str) -> Vec<i32> {
-    let want = format!("PUSHGRASP_SUPERVISOR_PID={supervisor}");
-    let mut pids = Vec::new();
-    for entry in std::fs::read_dir("/proc").unwrap().filter_map(|e| e.ok()) {
-        let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else {
-            continue;
-        };
-        let Ok(environ) = std::fs::read(entry.path().join("environ")) else {
-            continue;
-        };
-        if !environ.split(|&b| b == 0).any(|v| v == want.as_bytes()) {
-            continue;
-        }
-        let cmdline = std::fs::read(entry.path().join("cmdline")).unwrap_or_default();
-        if String::from_utf8_lossy(&cmdline)
-            .replace('\0', " ")
-            .contains(needle)
-        {
-            pids.push(pid);
-        }
-    }
-    pids
+    common::stage_pids(&supervisor_env(supervisor), needle)
 }
 
 fn kill(pid: i32, signal: nix::sys::signal::Signal) {
-    nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), signal).unwrap();
+    common::signal(pid, signal);
 }
 
+/// `plan` of `RUN` recorded into `dir/<id>`, quiet.
 fn start(dir: &Path, id: &str) -> Child {
     bin()
         .args(RUN)
-        .args(["--record", dir.to_str().unwrap(), "--run-id", id])
+        .args(["-q", "--record", dir.to_str().unwrap(), "--run-id", id])
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap()
 }
 
-/// Waits until the run's aggregator has logged some results (its log grows).
-fn wait_until_logged(run: &Path, bytes: u64) {
-    let started = Instant::now();
-    while started.elapsed() < Duration::from_secs(60) {
-        let size = std::fs::metadata(run.join("worker-0.mcap"))
-            .map(|m| m.len())
-            .unwrap_or(0);
-        if size > bytes {
-            return;
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    panic!("the run logged nothing");
+/// `plan` of `RUN` recorded into `dir/<id>` with `extra` options, reporting progress.
+fn start_with_progress(dir: &Path, id: &str, extra: &[&str]) -> Running {
+    let mut command = bin();
+    command
+        .args(RUN)
+        .args(extra)
+        .args(["--record", dir.to_str().unwrap(), "--run-id", id]);
+    Running::spawn(command)
 }
 
 #[test]
@@ -128,21 +108,31 @@ fn a_run_whose_aggregator_perturb_stage_or_supervisor_died_resumes_to_the_same_r
     let reference = reference(&dir);
     for victim in ["stage aggregate", "stage perturb", "plan"] {
         let id = unique(&victim.replace(' ', "-"));
-        let mut plan = start(&dir, &id);
+        let mut plan = start_with_progress(&dir, &id, &[]);
         let run = dir.join(&id);
-        wait_until_logged(&run, 20_000);
-        let pid = if victim == "plan" {
-            plan.id() as i32
+        plan.wait_for_progress(150);
+        let supervisor = plan.child.id();
+        // Killed while the run is live: its workers are frozen around the kill.
+        let frozen = plan.freeze_workers(&supervisor_env(supervisor), 2);
+        if victim == "plan" {
+            plan.child.kill().unwrap();
         } else {
-            let pids = stages_of(plan.id(), victim);
+            let pids = stages_of(supervisor, victim);
             assert_eq!(pids.len(), 1, "{victim}: {pids:?}");
-            pids[0]
-        };
-        kill(pid, nix::sys::signal::Signal::SIGKILL);
-        let status = plan.wait().unwrap();
-        assert!(!status.success(), "{victim}: the run finished anyway");
-        // Orphans of a killed plan finish their logs and go within 2 s.
-        std::thread::sleep(Duration::from_secs(2));
+            kill(pids[0], nix::sys::signal::Signal::SIGKILL);
+        }
+        frozen.thaw();
+        let (status, _, stderr) = plan.finish(Duration::from_secs(120));
+        assert!(
+            !status.success(),
+            "{victim}: the run finished anyway: {stderr}"
+        );
+        // Orphans of a killed plan finish their logs, remove the run's files and go.
+        common::wait_until_gone(
+            &supervisor_env(supervisor),
+            &format!("pg_{}", Prefix::run_id_hash(&id)),
+            Duration::from_secs(30),
+        );
         let doc = resume(&run);
         assert_eq!(doc["already_complete"], false, "{victim}");
         assert!(doc["reused"].as_u64().unwrap() > 0, "{victim}: {doc}");
@@ -201,26 +191,17 @@ fn a_worker_killed_while_the_run_starts_does_not_fail_the_run() {
 fn a_stopped_worker_is_reported() {
     let dir = temp_dir("stopped");
     let id = unique("stopped");
-    let mut plan = bin()
-        .args(RUN)
-        .args([
-            "--lease-timeout",
-            "1",
-            "--record",
-            dir.to_str().unwrap(),
-            "--run-id",
-            &id,
-        ])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    wait_until_logged(&dir.join(&id), 20_000);
-    let victim = stages_of(plan.id(), "worker --instance 1")[0];
-    kill(victim, nix::sys::signal::Signal::SIGSTOP);
-    let status = plan.wait().unwrap();
-    let mut stderr = String::new();
-    std::io::Read::read_to_string(&mut plan.stderr.take().unwrap(), &mut stderr).unwrap();
+    let mut plan = start_with_progress(&dir, &id, &["--lease-timeout", "1"]);
+    plan.wait_for_progress(150);
+    // Both workers are frozen first, so worker-1 is stopped while the run is live; then
+    // only worker-0 goes on, and worker-1 stays stopped until the run is over.
+    let supervisor = supervisor_env(plan.child.id());
+    let mut frozen = plan.freeze_workers(&supervisor, 2);
+    let survivors = stages_of(plan.child.id(), "worker --instance 0");
+    assert_eq!(survivors.len(), 1, "{survivors:?}");
+    frozen.release(survivors[0]);
+    let (status, _, stderr) = plan.finish(Duration::from_secs(120));
+    drop(frozen);
     assert!(status.success(), "{stderr}");
     assert!(
         stderr.contains("worker-1 stopped answering"),
