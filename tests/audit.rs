@@ -33,11 +33,14 @@ fn temp_dir(name: &str) -> PathBuf {
     dir
 }
 
-/// Records `plan --seed 11` (the reproduction) into `dir/<id>` and returns that.
+/// Records `plan --seed 11` (the reproduction) on two workers into `dir/<id>` and
+/// returns that.
 fn record(dir: &Path, id: &str) -> PathBuf {
     let o = pushgrasp(&[
         "plan",
         "--in-process",
+        "--workers",
+        "2",
         "--seed",
         "11",
         "--quiet",
@@ -92,6 +95,16 @@ fn messages_indexed_after(path: &Path, chunk_start: usize) -> u64 {
     messages
 }
 
+/// The log of the worker that evaluated the most (the one with the most chunks): which
+/// worker gets how many leases depends on timing, so tests pick their victim by content.
+fn busiest_worker(run: &Path) -> PathBuf {
+    ["worker-0.mcap", "worker-1.mcap"]
+        .map(|name| run.join(name))
+        .into_iter()
+        .max_by_key(|path| chunks(path).len())
+        .unwrap()
+}
+
 fn stage<'a>(report: &'a serde_json::Value, label: &str) -> &'a serde_json::Value {
     report["stages"]
         .as_array()
@@ -106,7 +119,14 @@ fn a_flipped_byte_in_the_aggregate_log_is_reported_as_damage_with_the_messages_l
     let dir = temp_dir("flip");
     let run = record(&dir, "audit-flip");
     let victim = run.join("aggregate.mcap");
-    edit(&victim, |b| b[10_000] ^= 0xff);
+    // A byte in the middle of the largest chunk's compressed records: that chunk is lost.
+    let (largest, len) = chunks(&victim)
+        .into_iter()
+        .max_by_key(|&(_, len)| len)
+        .unwrap();
+    let in_largest_chunk = messages_indexed_after(&victim, largest);
+    assert!(in_largest_chunk > 0);
+    edit(&victim, |b| b[largest + len / 2] ^= 0xff);
 
     let o = pushgrasp(&["replay", run.to_str().unwrap(), "--verify"]);
     assert_eq!(o.status.code(), Some(5), "{}", text(&o));
@@ -123,8 +143,9 @@ fn a_flipped_byte_in_the_aggregate_log_is_reported_as_damage_with_the_messages_l
     let agg = stage(&report, "aggregate");
     assert_eq!(agg["status"]["status"], "damaged", "{agg}");
     assert_eq!(agg["status"]["lost_is_exact"], true, "{agg}");
-    assert!(
-        agg["status"]["lost_messages"].as_u64().unwrap() > 100,
+    assert_eq!(
+        agg["status"]["lost_messages"].as_u64().unwrap(),
+        in_largest_chunk,
         "{agg}"
     );
     // The other stages are intact and still verified.
@@ -146,6 +167,7 @@ fn a_flipped_byte_in_the_aggregate_log_is_reported_as_damage_with_the_messages_l
     let expected = status["expected_messages"].as_u64().unwrap();
     let read = status["recovered_messages"].as_u64().unwrap();
     assert_eq!(status["lost_messages"].as_u64().unwrap(), expected - read);
+    assert_eq!(expected - read, in_largest_chunk, "{status}");
 
     // log recover writes what it can, says what was lost, and exits 5.
     let out = dir.join("aggregate.recovered.mcap");
@@ -178,7 +200,8 @@ fn a_flipped_byte_in_the_aggregate_log_is_reported_as_damage_with_the_messages_l
 fn a_zeroed_range_in_a_first_chunk_does_not_stop_the_rest_from_being_replayed() {
     let dir = temp_dir("zeroed");
     let run = record(&dir, "audit-zero");
-    let victim = run.join("worker-1.mcap");
+    let victim = busiest_worker(&run);
+    let label = victim.file_stem().unwrap().to_str().unwrap().to_string();
     let (first, _) = chunks(&victim)[0];
     // Inside the chunk that holds the worker's run info and object model.
     edit(&victim, |b| b[first + 200..first + 216].fill(0));
@@ -186,7 +209,7 @@ fn a_zeroed_range_in_a_first_chunk_does_not_stop_the_rest_from_being_replayed() 
     let o = pushgrasp(&["replay", run.to_str().unwrap(), "--verify", "--json"]);
     assert_eq!(o.status.code(), Some(5), "{}", text(&o));
     let report = json(&o);
-    let worker = &stage(&report, "worker-1")["status"];
+    let worker = &stage(&report, &label)["status"];
     assert_eq!(worker["status"], "damaged", "{worker}");
     assert!(worker["inputs"].as_u64().unwrap() > 0, "{worker}");
     assert!(worker["outputs"].as_u64().unwrap() > 0, "{worker}");
@@ -197,7 +220,7 @@ fn a_zeroed_range_in_a_first_chunk_does_not_stop_the_rest_from_being_replayed() 
 fn a_damaged_length_field_resumes_reading_at_the_next_chunk() {
     let dir = temp_dir("length");
     let run = record(&dir, "audit-len");
-    let victim = run.join("worker-1.mcap");
+    let victim = busiest_worker(&run);
     let chunks = chunks(&victim);
     assert!(chunks.len() >= 3, "{chunks:?}");
     let (second, _) = chunks[1];
@@ -223,12 +246,21 @@ fn a_damaged_length_field_resumes_reading_at_the_next_chunk() {
 fn lost_results_make_aggregate_only_and_explain_exit_5_not_0() {
     let dir = temp_dir("lost");
     let run = record(&dir, "audit-lost");
-    // Cut every log that holds evaluation results inside its second chunk.
+    // Cut every log that holds evaluation results after its first chunk (run info and
+    // model) inside its second one; a worker that got too few leases for a second chunk
+    // is left whole, but the busiest one always has one.
+    let busiest = busiest_worker(&run);
+    let mut cut = Vec::new();
     for name in ["aggregate.mcap", "worker-0.mcap", "worker-1.mcap"] {
         let path = run.join(name);
-        let (second, len) = chunks(&path)[1];
-        edit(&path, |b| b.truncate(second + len / 2));
+        if let Some(&(second, len)) = chunks(&path).get(1) {
+            edit(&path, |b| b.truncate(second + len / 2));
+            cut.push(path);
+        }
     }
+    assert!(cut.contains(&busiest), "{cut:?}");
+    assert!(cut.contains(&run.join("aggregate.mcap")), "{cut:?}");
+    let busiest_name = busiest.file_name().unwrap().to_str().unwrap();
     let o = pushgrasp(&[
         "replay",
         run.to_str().unwrap(),
@@ -250,7 +282,7 @@ fn lost_results_make_aggregate_only_and_explain_exit_5_not_0() {
         &k.to_string(),
     ]);
     assert_eq!(o.status.code(), Some(5), "{}", text(&o));
-    assert!(text(&o).contains("worker-0.mcap"), "{}", text(&o));
+    assert!(text(&o).contains(busiest_name), "{}", text(&o));
 
     let o = pushgrasp(&["replay", run.to_str().unwrap(), "--verify"]);
     assert_eq!(o.status.code(), Some(5), "{}", text(&o));
