@@ -3,6 +3,8 @@
 //! shutting it down leaves no shared memory behind.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
@@ -73,9 +75,14 @@ fn run(run_id: &str, request: PlanRequest, workers: u32) -> Run {
     Run::new(info, request, workers, Mode::InProcess)
 }
 
+/// The prefix id of the pipeline `start(prefix, ..)` starts.
+fn prefix_id(prefix: &str) -> String {
+    format!("t{}-{prefix}", std::process::id() % 100_000)
+}
+
 fn start(prefix: &str, workers: u32) -> WarmPipeline {
     let exe = PathBuf::from(env!("CARGO_BIN_EXE_pushgrasp"));
-    let id = format!("t{}-{prefix}", std::process::id() % 100_000);
+    let id = prefix_id(prefix);
     WarmPipeline::start(WarmConfig::new(exe, Prefix::for_run(&id).unwrap(), workers)).unwrap()
 }
 
@@ -144,17 +151,31 @@ fn a_worker_killed_during_a_run_is_restarted_and_the_result_is_unchanged() {
     let mut pipeline = start("wkill", 2);
     let request = request("l_bracket", params(5, 4000));
     let victim = pid_of(&pipeline, "worker-0");
+    let other = pid_of(&pipeline, "worker-1");
+    let stages = common::prefix_env(&prefix_id("wkill"));
     let mut one = run("worker-kill", request.clone(), 2);
     one.record_dir = Some(dir.clone());
     let mut killed = false;
+    // worker-1 is stopped around the kill and until a replacement worker-0 runs: the run
+    // cannot end before the pipeline has noticed the death (it would otherwise notice it
+    // only after the run if worker-1 did the rest first).
+    let mut other_stopped = None;
     let finished = pipeline
         .execute(&one, |p| {
             if !killed && p.done > 0 {
+                other_stopped = Some(common::Frozen::stop(vec![other as i32]));
                 kill(victim);
                 killed = true;
+            } else if other_stopped.is_some()
+                && common::stage_pids(&stages, "worker --instance 0")
+                    .iter()
+                    .any(|&pid| pid != victim as i32)
+            {
+                other_stopped = None;
             }
         })
         .unwrap();
+    drop(other_stopped);
     assert!(killed, "the run ended before a progress event");
     assert_eq!(finished.result.report, direct(&request));
     assert_replays(finished.run_dir.as_deref().unwrap());
