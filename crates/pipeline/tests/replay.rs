@@ -95,8 +95,9 @@ fn a_recorded_run_verifies_and_every_message_matches_its_schema() {
     assert!(validated > 100, "{validated}");
 }
 
-/// Rewrites `file` with the `index`-th evaluation result's first verdict changed.
-fn tamper(file: &Path, out: &Path) {
+/// Rewrites `file` into `out` with the verdict of grasp 3 in its first evaluation result
+/// changed; whether the file held an evaluation result to change.
+fn tamper(file: &Path, out: &Path) -> bool {
     let log = pushgrasp_log::read(file).unwrap();
     let mut w =
         LogWriter::create_at(out, "worker", log.run_info().unwrap(), Default::default()).unwrap();
@@ -127,20 +128,30 @@ fn tamper(file: &Path, out: &Path) {
         w.write(ch, &data).unwrap();
     }
     w.finish().unwrap();
+    tampered
 }
 
 #[test]
 fn a_changed_result_is_reported_as_the_first_divergence() {
     let tmp = tempfile::tempdir().unwrap();
     let run = recorded_run(tmp.path(), "verify-bad", &params());
-    let worker = run.join("worker-0.mcap");
+    // Which worker evaluated what depends on timing: the first one whose log holds a
+    // result is tampered with.
     let moved = tmp.path().join("original.mcap");
-    std::fs::rename(&worker, &moved).unwrap();
-    tamper(&moved, &worker);
+    let tampered = ["worker-0", "worker-1"].into_iter().find(|label| {
+        let worker = run.join(format!("{label}.mcap"));
+        std::fs::rename(&worker, &moved).unwrap();
+        let changed = tamper(&moved, &worker);
+        if !changed {
+            std::fs::rename(&moved, &worker).unwrap();
+        }
+        changed
+    });
+    let tampered = tampered.expect("no worker log holds an evaluation result");
     let report = verify(&load_run(&run).unwrap()).unwrap();
     assert!(!report.is_consistent());
     let d = report.first_divergence().unwrap();
-    assert_eq!(d.stage, "worker-0");
+    assert_eq!(d.stage, tampered);
     assert_eq!(d.schema, "pushgrasp.EvalResult");
     assert_eq!(d.grasp, Some(3));
     assert!(d.k.is_some());
