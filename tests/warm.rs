@@ -226,6 +226,23 @@ fn perturb_killed_between_runs_the_next_run_is_served() {
 }
 
 #[test]
+fn a_worker_killed_between_runs_is_one_restart_and_the_runs_go_on() {
+    let mut pipeline = start("wkill-idle", 2);
+    let victim = pid_of(&pipeline, "worker-1");
+    kill(victim);
+    for n in 0..3 {
+        let (next, request) = request_run(&format!("after-worker-kill-{n}"), 2);
+        assert_eq!(
+            pipeline.execute(&next, |_| {}).unwrap().result.report,
+            direct(&request)
+        );
+    }
+    // Counted once, whether it was started during a run or before one.
+    assert_eq!(pipeline.health().restarts, 1);
+    shut_down(pipeline);
+}
+
+#[test]
 fn perturb_killed_during_a_run_is_retried_once_with_the_same_result() {
     let dir = temp_dir("perturb-kill-run");
     let mut pipeline = start("pkill-run", 1);

@@ -10,7 +10,8 @@
 //!
 //! Faults: a worker that dies is started again under the same number (after
 //! a backoff, within a limit per minute) and its leases are issued again, so
-//! the run in flight gets the same result. A contour, perturb or aggregate
+//! the run in flight gets the same result. No run waits for the backoff: the
+//! other workers go on meanwhile. A contour, perturb or aggregate
 //! process that dies fails the run in flight; the whole set of processes is
 //! then started again before the next run.
 
@@ -181,6 +182,10 @@ pub struct WarmSupervisor {
     failed: Option<String>,
     /// Why the last run stalled: every process is started again before the next run.
     stalled: Option<String>,
+    /// Dead workers whose restart is counted, and when their backoff ends. A run does
+    /// not wait for them: the other workers go on, and each is started when due
+    /// (during a run, handed that run).
+    replacements: Vec<(Instant, u64)>,
 }
 
 impl std::fmt::Debug for WarmSupervisor {
@@ -221,6 +226,7 @@ impl WarmSupervisor {
             restart_times: VecDeque::new(),
             failed: None,
             stalled: None,
+            replacements: Vec::new(),
         };
         if let Err(e) = supervisor.start_generation() {
             supervisor.stop_generation();
@@ -389,6 +395,7 @@ impl WarmSupervisor {
             c.exited = c.child.wait().ok();
         }
         children.clear();
+        self.replacements.clear();
         self.generation.ports = None;
         let _ = cleanup_prefix(&self.options.ipc);
     }
@@ -457,16 +464,52 @@ impl WarmSupervisor {
             return Ok(());
         }
         for id in dead_workers {
-            let why = self
+            self.schedule_replacement(id)?;
+        }
+        self.replace_due(&|_| None)?;
+        Ok(())
+    }
+
+    /// Counts the restart of dead worker `id` (once) and schedules it after the backoff.
+    fn schedule_replacement(&mut self, id: u64) -> Result<(), ProcessError> {
+        if self.replacements.iter().any(|(_, r)| *r == id) {
+            return Ok(());
+        }
+        let why = self
+            .generation
+            .children
+            .iter()
+            .find(|c| c.id == id)
+            .map(WarmChild::describe_exit)
+            .unwrap_or_default();
+        let wait = self.allow_restart(&why)?;
+        self.replacements.push((Instant::now() + wait, id));
+        Ok(())
+    }
+
+    /// Starts the workers whose backoff has ended, handing each what `begin_for` gives
+    /// (the run in flight, if any).
+    fn replace_due<'b>(
+        &mut self,
+        begin_for: &impl Fn(StageKind) -> Option<&'b [u8]>,
+    ) -> Result<(), ProcessError> {
+        let now = Instant::now();
+        let due: Vec<u64> = self
+            .replacements
+            .iter()
+            .filter(|(t, _)| *t <= now)
+            .map(|(_, id)| *id)
+            .collect();
+        self.replacements.retain(|(t, _)| *t > now);
+        for id in due {
+            let kind = self
                 .generation
                 .children
                 .iter()
                 .find(|c| c.id == id)
-                .map(WarmChild::describe_exit)
-                .unwrap_or_default();
-            let wait = self.allow_restart(&why)?;
-            std::thread::sleep(wait);
-            self.replace(id, None)?;
+                .map(|c| c.kind);
+            let begin = kind.and_then(begin_for);
+            self.replace(id, begin)?;
         }
         Ok(())
     }
@@ -522,6 +565,13 @@ impl WarmSupervisor {
             return Err(ProcessError::Failed(why.clone()));
         }
         self.heal()?;
+        if run.record_dir.is_some() {
+            // A recorded run has a log of every worker: wait for the backoff of the dead.
+            if let Some(last) = self.replacements.iter().map(|(t, _)| *t).max() {
+                std::thread::sleep(last.saturating_duration_since(Instant::now()));
+            }
+            self.replace_due(&|_| None)?;
+        }
         let info = run.run_info;
         let run_dir = run.record_dir.map(|d| d.join(&info.run_id));
         let recorder = match run.record_dir {
@@ -554,18 +604,33 @@ impl WarmSupervisor {
             .into_iter()
             .map(|k| (k, begin_of(k, None)))
             .collect();
-        let begin_for = |kind: StageKind| {
-            replacement_begins
-                .iter()
-                .find(|(k, _)| *k == kind)
-                .map(|(_, b)| b.as_slice())
-        };
         for c in &mut self.generation.children {
             if let Some((_, frames)) = begins.iter().find(|(k, _)| *k == c.kind) {
                 // A process that cannot take it is dead: noticed on the first tick.
                 c.in_run = c.send(frames);
             }
         }
+        // The stages whose log of this run exists; a worker that was dead when the run
+        // began (its backoff not over) records the run when it is started.
+        let handed: std::cell::RefCell<Vec<StageKind>> = std::cell::RefCell::new(
+            self.generation
+                .children
+                .iter()
+                .filter(|c| c.in_run)
+                .map(|c| c.kind)
+                .collect(),
+        );
+        let begin_for = |kind: StageKind| {
+            let mut handed = handed.borrow_mut();
+            let first = !handed.contains(&kind);
+            if first {
+                handed.push(kind);
+            }
+            let of = if first { &begins } else { &replacement_begins };
+            of.iter()
+                .find(|(k, _)| *k == kind)
+                .map(|(_, b)| b.as_slice())
+        };
         let mut lost_workers = Vec::new();
         let mut stop = None;
         let outcome = self.follow(
@@ -636,7 +701,6 @@ impl WarmSupervisor {
                 Some(TICK),
             )?;
             let mut model: Option<pushgrasp_core::ObjectModel> = None;
-            let mut replacements: Vec<(Instant, u64)> = Vec::new();
             let mut deadline_sent = false;
             let mut last_check = Instant::now();
             let stall_limit = self
@@ -726,23 +790,7 @@ impl WarmSupervisor {
                     self.stalled = Some(why.clone());
                     return Err(ProcessError::PeerDied(why));
                 }
-                let now = Instant::now();
-                let due: Vec<u64> = replacements
-                    .iter()
-                    .filter(|(t, _)| *t <= now)
-                    .map(|(_, id)| *id)
-                    .collect();
-                replacements.retain(|(t, _)| *t > now);
-                for id in due {
-                    let kind = self
-                        .generation
-                        .children
-                        .iter()
-                        .find(|c| c.id == id)
-                        .map(|c| c.kind);
-                    let begin = kind.and_then(begin_for);
-                    self.replace(id, begin)?;
-                }
+                self.replace_due(begin_for)?;
                 // On the tick, and at least as often when messages keep the loop busy.
                 if fired.is_none_or(|f| f.tick) || last_check.elapsed() >= TICK {
                     last_check = Instant::now();
@@ -767,9 +815,8 @@ impl WarmSupervisor {
                                 .map_or(why, WarmChild::describe_exit);
                             return Err(ProcessError::PeerDied(why));
                         }
-                        lost_workers.push(why.clone());
-                        let wait = self.allow_restart(&why)?;
-                        replacements.push((Instant::now() + wait, id));
+                        lost_workers.push(why);
+                        self.schedule_replacement(id)?;
                     }
                 }
             }
