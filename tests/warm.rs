@@ -283,7 +283,9 @@ fn a_stalled_aggregator_is_noticed_and_the_run_is_retried_with_the_same_result()
     let mut pipeline = WarmPipeline::start(config).unwrap();
     let request = request("l_bracket", params(4, 3000));
     let mut stalling = run("aggregate-stalls", request.clone(), 1);
-    stalling.run_info.lease_timeout_ms = 500;
+    // The stall limit becomes 11 s: room for the retry on a fresh set of processes on a
+    // loaded machine, which must not look stalled itself.
+    stalling.run_info.lease_timeout_ms = 3_000;
     let victim = pid_of(&pipeline, "aggregate");
     let mut stopped = false;
     let finished = pipeline

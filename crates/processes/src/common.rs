@@ -112,6 +112,33 @@ pub fn supervisor_gone() -> bool {
     std::os::unix::process::parent_id() != expected
 }
 
+/// Starts a watchdog thread that ends this process once its supervisor has been gone
+/// for `limit`, whatever the stage's own loop is doing (it may be blocked).
+pub fn exit_when_orphaned_for(limit: Duration) {
+    let spawned = std::thread::Builder::new()
+        .name("orphan-watchdog".into())
+        .spawn(move || {
+            let mut gone_since: Option<Instant> = None;
+            loop {
+                std::thread::sleep(Duration::from_millis(200));
+                if !supervisor_gone() {
+                    continue;
+                }
+                let since = *gone_since.get_or_insert_with(Instant::now);
+                if since.elapsed() >= limit {
+                    eprintln!(
+                        "error: the supervisor is gone and this stage did not stop within {} s; exiting",
+                        limit.as_secs()
+                    );
+                    std::process::exit(1);
+                }
+            }
+        });
+    if let Err(e) = spawned {
+        eprintln!("warning: no orphan watchdog: {e}");
+    }
+}
+
 /// Removes the run's shared memory after the supervisor died: nobody else will. Every
 /// orphan calls it after dropping its node; [`pushgrasp_ipc::cleanup_prefix`] refuses while
 /// another node of the run is alive, so it retries until the last orphan succeeds, for at

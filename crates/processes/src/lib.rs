@@ -118,13 +118,20 @@ pub fn listens(stage: pushgrasp_events::Stage) -> &'static [Channel] {
 /// How long an orphaned stage may take to remove the run's shared memory.
 const ORPHAN_CLEANUP_LIMIT: std::time::Duration = std::time::Duration::from_millis(1500);
 
+/// How much longer than its cleanup an orphaned stage may live before it is made to
+/// exit: a stage stuck inside the transport (iceoryx2 retries opening a file that a
+/// killed peer left half made without a timeout) never gets to its own check.
+const ORPHAN_EXIT_MARGIN: std::time::Duration = std::time::Duration::from_secs(5);
+
 /// Runs one stage process until it is done, told to stop, or a peer dies.
 ///
 /// A stage whose supervisor dies (even by SIGKILL, even before the stage started) stops
 /// within a tick (the kernel's parent-death signal, and a check of the parent on every
 /// tick) and then, with the other orphans, removes the run's shared memory.
 pub fn run_stage(kind: StageKind, options: &StageOptions) -> Result<(), ProcessError> {
-    let result = if common::watch_supervisor() {
+    let orphaned_at_start = common::watch_supervisor();
+    common::exit_when_orphaned_for(ORPHAN_CLEANUP_LIMIT + ORPHAN_EXIT_MARGIN);
+    let result = if orphaned_at_start {
         Err(ProcessError::PeerDied("plan".into()))
     } else {
         match kind {

@@ -641,12 +641,18 @@ impl WarmSupervisor {
             &mut on_progress,
         );
         let stage_died = matches!(outcome, Err(ProcessError::PeerDied(_)));
-        self.end_run();
         // A worker that died after the last tick of the run is reported too (it is
-        // replaced before the next run).
+        // replaced before the next run); `end_run` reaps it, so look before.
+        let running: Vec<u64> = self
+            .generation
+            .children
+            .iter()
+            .filter(|c| matches!(c.kind, StageKind::Worker(_)) && c.exited.is_none())
+            .map(|c| c.id)
+            .collect();
+        self.end_run();
         for c in &mut self.generation.children {
-            let was_running = c.exited.is_none();
-            if matches!(c.kind, StageKind::Worker(_)) && c.reap() && was_running {
+            if running.contains(&c.id) && c.reap() {
                 lost_workers.push(c.describe_exit());
             }
         }
