@@ -356,16 +356,34 @@ impl PeerWatch {
 
 static TERMINATION: AtomicBool = AtomicBool::new(false);
 
+/// Set by our own SIGINT/SIGTERM handler (see [`termination_requested`]).
+static SIGNALLED: std::sync::OnceLock<std::sync::Arc<AtomicBool>> = std::sync::OnceLock::new();
+
 /// Whether SIGINT or SIGTERM was received. Latched: once true it stays true for the rest of
 /// the process, whoever consumed the signal first (iceoryx2 resets its own flag when read).
 ///
 /// The first call installs iceoryx2's signal handler, after which SIGINT/SIGTERM no longer
-/// terminate the process by themselves.
+/// terminate the process by themselves, and then a handler of ours that runs after it.
+/// iceoryx2 remembers only the last signal of any kind: a SIGCONT that follows a SIGTERM
+/// (a supervisor stopping a possibly stopped stage sends both) would hide it, and the stage
+/// would go on until it is killed. Our flag keeps the SIGTERM.
 pub fn termination_requested() -> bool {
+    let flag = SIGNALLED.get_or_init(|| {
+        // iceoryx2's handler first: installed later, it would replace ours.
+        if SignalHandler::termination_requested() {
+            TERMINATION.store(true, Ordering::Relaxed);
+        }
+        let flag = std::sync::Arc::new(AtomicBool::new(false));
+        for signal in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+            // Without it the process still stops on the signal, through iceoryx2's flag.
+            let _ = signal_hook::flag::register(signal, flag.clone());
+        }
+        flag
+    });
     if TERMINATION.load(Ordering::Relaxed) {
         return true;
     }
-    if SignalHandler::termination_requested() {
+    if flag.load(Ordering::Relaxed) || SignalHandler::termination_requested() {
         TERMINATION.store(true, Ordering::Relaxed);
         return true;
     }

@@ -350,6 +350,23 @@ fn sigterm_ends_the_wait_loop_cleanly() {
 }
 
 #[test]
+fn a_sigcont_right_after_sigterm_does_not_hide_it() {
+    let dom = Domain::new(IpcConfig::unique());
+    {
+        let mut child = ChildProc::spawn("sigterm-loop", &dom.cfg, &[]);
+        assert_eq!(child.line(LIMIT), "ready");
+        // Stopped, the child gets both signals at once when continued: SIGTERM's handler
+        // runs first, then SIGCONT's (iceoryx2 remembers only the last one).
+        child.signal("STOP");
+        child.terminate();
+        child.signal("CONT");
+        assert_eq!(child.line(LIMIT), "terminated");
+        assert!(child.wait_exit(LIMIT).success());
+    }
+    dom.finish();
+}
+
+#[test]
 fn measure_request_response_latency() {
     const WARMUP: usize = 200;
     const N: usize = 3000;
