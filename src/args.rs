@@ -558,3 +558,14 @@ pub fn parse_seed(s: &str) -> Result<u64, String> {
 pub fn input_error(message: impl Into<String>) -> anyhow::Error {
     InputError(message.into()).into()
 }
+
+/// A duration flag given in seconds: positive, finite and representable (a huge value is
+/// an input error, not a panic).
+pub fn positive_seconds(flag: &str, seconds: f64) -> anyhow::Result<std::time::Duration> {
+    match std::time::Duration::try_from_secs_f64(seconds) {
+        Ok(d) if seconds > 0.0 => Ok(d),
+        _ => Err(input_error(format!(
+            "{flag} must be a positive number of seconds"
+        ))),
+    }
+}

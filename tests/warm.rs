@@ -243,6 +243,35 @@ fn a_worker_killed_between_runs_is_one_restart_and_the_runs_go_on() {
 }
 
 #[test]
+fn a_recorded_run_waits_for_a_dead_workers_backoff_so_every_worker_logs_it() {
+    let exe = PathBuf::from(env!("CARGO_BIN_EXE_pushgrasp"));
+    let id = format!("t{}-wkill-rec", std::process::id() % 100_000);
+    let mut config = WarmConfig::new(exe, Prefix::for_run(&id).unwrap(), 2);
+    // Far longer than the run: a recorded run that did not wait for the replacement
+    // would have no log of worker-1.
+    config.restart.backoff_initial = Duration::from_millis(1_500);
+    let mut pipeline = WarmPipeline::start(config).unwrap();
+    kill(pid_of(&pipeline, "worker-1"));
+    // Noticed while idle, as a station's owner thread does between requests.
+    let until = Instant::now() + Duration::from_secs(10);
+    while pipeline.health().restarts == 0 {
+        assert!(Instant::now() < until, "the killed worker was not noticed");
+        pipeline.heal().unwrap();
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let dir = temp_dir("wkill-rec");
+    let (mut recorded, request) = request_run("recorded-after-worker-kill", 2);
+    recorded.record_dir = Some(dir.clone());
+    let finished = pipeline.execute(&recorded, |_| {}).unwrap();
+    assert_eq!(finished.result.report, direct(&request));
+    // Every stage's log is there and the run replays.
+    assert_replays(finished.run_dir.as_deref().unwrap());
+    assert_eq!(pipeline.health().restarts, 1);
+    shut_down(pipeline);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn perturb_killed_during_a_run_is_retried_once_with_the_same_result() {
     let dir = temp_dir("perturb-kill-run");
     let mut pipeline = start("pkill-run", 1);

@@ -10,7 +10,7 @@ use pushgrasp_station::{
     ErrorKind, PhotoInput, PlanCall, PlanParameters, StationRequest, StationResponse,
 };
 
-use crate::args::{PlannerArgs, ShapeArgs, input_error};
+use crate::args::{PlannerArgs, ShapeArgs, input_error, positive_seconds};
 use crate::commands::station::{DEFAULT_STATION, with_station_block};
 use crate::exit::InputError;
 
@@ -178,12 +178,7 @@ impl Transport {
 }
 
 pub fn run(args: &RequestArgs) -> Result<()> {
-    if !(args.timeout.is_finite() && args.timeout > 0.0) {
-        bail!(input_error(
-            "--timeout must be a positive number of seconds"
-        ));
-    }
-    let timeout = Duration::from_secs_f64(args.timeout);
+    let timeout = positive_seconds("--timeout", args.timeout)?;
     let transport = match &args.url {
         Some(url) => Transport::Http(url.clone()),
         None => {

@@ -15,7 +15,7 @@ use pushgrasp_station::{
     StationRequest, StationResponse, event,
 };
 
-use crate::args::{LoadedShape, PlannerArgs, build_model_quietly, input_error};
+use crate::args::{LoadedShape, PlannerArgs, build_model_quietly, input_error, positive_seconds};
 use crate::commands::plan::{MAX_WORKERS, plan_document};
 use crate::exit::InputError;
 use crate::image::VisionArgs;
@@ -174,11 +174,7 @@ fn serve(args: &StationArgs) -> Result<()> {
             "--lease-timeout must be a positive number of seconds"
         ));
     }
-    if !(args.stall_limit.is_finite() && args.stall_limit > 0.0) {
-        bail!(input_error(
-            "--stall-limit must be a positive number of seconds"
-        ));
-    }
+    let stall_limit = positive_seconds("--stall-limit", args.stall_limit)?;
     if args.queue == 0 {
         bail!(input_error("--queue must be at least 1"));
     }
@@ -201,7 +197,7 @@ fn serve(args: &StationArgs) -> Result<()> {
             let prefix = pushgrasp_station::ipc::warm_prefix(&args.name)?;
             let mut config = pushgrasp_run::WarmConfig::new(exe, prefix, workers);
             config.restart.max_per_minute = args.restart_limit;
-            config.stall_limit = Duration::from_secs_f64(args.stall_limit);
+            config.stall_limit = stall_limit;
             let warm = pushgrasp_run::WarmHandle::start(config)
                 .context("starting the station's stage processes")?;
             Box::new(pushgrasp_station::WarmBackend::new(warm))

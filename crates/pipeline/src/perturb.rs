@@ -210,7 +210,6 @@ impl PerturbStage {
         }))
     }
 
-    /// Everything handed out, reported back and confirmed folded.
     /// Every perturbation of the run is issued and accounted for. Never before the model:
     /// until it comes the run's size is unknown, and a worker that asks first (it may get
     /// the model sooner) must be parked, not told that the work is done.

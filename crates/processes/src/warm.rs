@@ -28,6 +28,7 @@ use pushgrasp_events::{
     Event, PlanRequest, PlanResult, Progress, RunInfo, Stage, Stop, StopReason, decode,
 };
 use pushgrasp_ipc::{IpcConfig, WaitLoop, Wake, cleanup_prefix, leftover_files};
+use pushgrasp_log::StageLog;
 use pushgrasp_pipeline::{Machine, Recorder, StageHost, log_scene, routing};
 
 use crate::StageKind;
@@ -596,9 +597,10 @@ impl WarmSupervisor {
             .into_iter()
             .map(|k| (k, begin_of(k, run.record_dir)))
             .collect();
-        // A worker started again during the run does not record it: its predecessor's
-        // log of the run keeps the worker's name (the results it sends are in the
-        // aggregator's log).
+        // A worker started again during the run records it only when no log of the run
+        // bears its name: otherwise its predecessor's log keeps the name (the results the
+        // replacement sends are in the aggregator's log). The predecessor is dead by then,
+        // so whether it made its log is settled (it may have died before it could).
         let replacement_begins: Vec<(StageKind, Vec<u8>)> = self
             .kinds()
             .into_iter()
@@ -610,23 +612,23 @@ impl WarmSupervisor {
                 c.in_run = c.send(frames);
             }
         }
-        // The stages whose log of this run exists; a worker that was dead when the run
-        // began (its backoff not over) records the run when it is started.
-        let handed: std::cell::RefCell<Vec<StageKind>> = std::cell::RefCell::new(
-            self.generation
-                .children
-                .iter()
-                .filter(|c| c.in_run)
-                .map(|c| c.kind)
-                .collect(),
-        );
+        let logged = |kind: StageKind| {
+            let Some(dir) = run.record_dir else {
+                return true;
+            };
+            let instance = match kind {
+                StageKind::Worker(n) => Some(n.to_string()),
+                _ => None,
+            };
+            StageLog::new(&info.run_id, kind.stage().name(), instance.as_deref())
+                .is_ok_and(|log| log.path_in(dir).exists())
+        };
         let begin_for = |kind: StageKind| {
-            let mut handed = handed.borrow_mut();
-            let first = !handed.contains(&kind);
-            if first {
-                handed.push(kind);
-            }
-            let of = if first { &begins } else { &replacement_begins };
+            let of = if logged(kind) {
+                &replacement_begins
+            } else {
+                &begins
+            };
             of.iter()
                 .find(|(k, _)| *k == kind)
                 .map(|(_, b)| b.as_slice())
