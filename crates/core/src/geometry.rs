@@ -139,7 +139,7 @@ pub fn point_in_polygon(p: Point, vertices: &[Point]) -> bool {
 /// close to linear time.
 pub fn first_self_intersection(vertices: &[Point]) -> Option<(usize, usize)> {
     if vertices.len() <= GRID_THRESHOLD {
-        first_self_intersection_quadratic(vertices)
+        first_self_intersection_small(vertices)
     } else {
         first_self_intersection_grid(vertices)
     }
@@ -188,6 +188,33 @@ pub fn first_self_intersection_quadratic(vertices: &[Point]) -> Option<(usize, u
     for i in 0..n {
         for j in (i + 1)..n {
             if edges_conflict(vertices, i, j) {
+                return Some((i, j));
+            }
+        }
+    }
+    None
+}
+
+/// [`first_self_intersection_quadratic`] for at most [`GRID_THRESHOLD`]
+/// vertices, with each edge's bounding box computed once: two closed
+/// segments that share a point have overlapping boxes, so a pair of
+/// non-neighbours whose boxes are apart needs no orientation test. Every
+/// perturbation is tested, twice (when drawn and when evaluated), so this is
+/// on the planner's hot path.
+fn first_self_intersection_small(vertices: &[Point]) -> Option<(usize, usize)> {
+    let n = vertices.len();
+    let mut boxes = [[0.0f64; 4]; GRID_THRESHOLD];
+    for (i, (a, slot)) in vertices.iter().zip(boxes.iter_mut()).enumerate() {
+        let b = vertices[(i + 1) % n];
+        *slot = [a.x.min(b.x), a.x.max(b.x), a.y.min(b.y), a.y.max(b.y)];
+    }
+    for i in 0..n {
+        let [x0, x1, y0, y1] = boxes[i];
+        for j in (i + 1)..n {
+            // Neighbours share a vertex, so their boxes are never apart.
+            let [u0, u1, v0, v1] = boxes[j];
+            let apart = u0 > x1 || x0 > u1 || v0 > y1 || y0 > v1;
+            if !apart && edges_conflict(vertices, i, j) {
                 return Some((i, j));
             }
         }

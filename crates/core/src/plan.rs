@@ -380,21 +380,37 @@ pub fn plan(model: &ObjectModel) -> PlanReport {
         || {
             let mut aggregator = Aggregator::new(model);
             let limit = model.params.perturbations as u64;
-            // Batches bound memory and let a stop rule end the run; results do not depend on the size.
+            // Batches bound memory and let a stop rule end the run; results do not depend on
+            // the size. Batch b + 1 is evaluated while batch b is folded (the fold is serial,
+            // in k order), so the fold leaves no core idle; after a stop, at most that one
+            // batch was evaluated for nothing.
             let batch = (16 * rayon::current_num_threads()).max(64) as u64;
-            let mut start = 0;
-            while start < limit && !aggregator.is_done() {
-                let end = (start + batch).min(limit);
-                let evaluations: Vec<ShapeEvaluation> = (start..end)
+            let mut issued = 0;
+            let mut next_range = |aggregator: &Aggregator| {
+                let start = issued;
+                issued = (start + batch).min(limit);
+                (start < limit && !aggregator.is_done()).then_some(start..issued)
+            };
+            let evaluate = |range: std::ops::Range<u64>| -> Vec<ShapeEvaluation> {
+                range
                     .into_par_iter()
                     .map_init(Scratch::default, |scratch, k| model.evaluate_k(k, scratch))
-                    .collect();
-                for evaluation in &evaluations {
-                    if !aggregator.add(evaluation) {
-                        break;
-                    }
-                }
-                start = end;
+                    .collect()
+            };
+            let mut folding = next_range(&aggregator).map(evaluate);
+            while let Some(evaluations) = folding {
+                let upcoming = next_range(&aggregator);
+                let ((), evaluated) = rayon::join(
+                    || {
+                        for evaluation in &evaluations {
+                            if !aggregator.add(evaluation) {
+                                break;
+                            }
+                        }
+                    },
+                    || upcoming.map(evaluate),
+                );
+                folding = evaluated;
             }
             aggregator
         },

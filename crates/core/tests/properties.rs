@@ -195,10 +195,11 @@ fn wobbly_outline(n: usize, wobble: f64, seed: u64, spike: bool) -> Vec<pushgras
 proptest! {
     #![proptest_config(ProptestConfig { cases: 300, ..ProptestConfig::default() })]
 
-    /// The grid search reports exactly the pair the pairwise reference reports.
+    /// The box-pruned search of small outlines and the grid search of larger
+    /// ones report exactly the pair the pairwise reference reports.
     #[test]
     fn grid_self_intersection_matches_the_pairwise_reference(
-        n in 3usize..400,
+        n in prop_oneof![3usize..=64, 65usize..400],
         wobble in prop_oneof![Just(0.0), 0.0..5.0f64, 5.0..80.0f64],
         seed in any::<u64>(),
         spike in proptest::bool::weighted(0.1),
