@@ -208,11 +208,9 @@ fn first_self_intersection_small(vertices: &[Point]) -> Option<(usize, usize)> {
         let b = vertices[(i + 1) % n];
         *slot = [a.x.min(b.x), a.x.max(b.x), a.y.min(b.y), a.y.max(b.y)];
     }
-    for i in 0..n {
-        let [x0, x1, y0, y1] = boxes[i];
-        for j in (i + 1)..n {
+    for (i, &[x0, x1, y0, y1]) in boxes[..n].iter().enumerate() {
+        for (j, &[u0, u1, v0, v1]) in boxes[..n].iter().enumerate().skip(i + 1) {
             // Neighbours share a vertex, so their boxes are never apart.
-            let [u0, u1, v0, v1] = boxes[j];
             let apart = u0 > x1 || x0 > u1 || v0 > y1 || y0 > v1;
             if !apart && edges_conflict(vertices, i, j) {
                 return Some((i, j));
