@@ -526,8 +526,10 @@ pub fn now_ns() -> Result<u64> {
 /// file was a sixth of the instructions of a short recorded run.
 pub(crate) fn check_json_schema(name: &str, schema: &[u8]) -> Result<()> {
     use std::collections::HashSet;
+    use std::hash::BuildHasherDefault;
     use std::sync::{Mutex, OnceLock};
-    static CHECKED: OnceLock<Mutex<HashSet<Vec<u8>>>> = OnceLock::new();
+    static CHECKED: OnceLock<Mutex<HashSet<Vec<u8>, BuildHasherDefault<CrcHasher>>>> =
+        OnceLock::new();
     let checked = CHECKED.get_or_init(Default::default);
     if checked.lock().is_ok_and(|set| set.contains(schema)) {
         return Ok(());
@@ -540,4 +542,21 @@ pub(crate) fn check_json_schema(name: &str, schema: &[u8]) -> Result<()> {
         set.insert(schema.to_vec());
     }
     Ok(())
+}
+
+/// A CRC-32 [`Hasher`](std::hash::Hasher) for the set of checked schemas: every
+/// `add_schema` looks a whole schema file up in it (20-30 KB for some), and
+/// SipHash over those bytes cost more than everything else the lookup does.
+/// The keys are the writer's own schemas, not adversarial input.
+#[derive(Default)]
+struct CrcHasher(crc32fast::Hasher);
+
+impl std::hash::Hasher for CrcHasher {
+    fn write(&mut self, bytes: &[u8]) {
+        self.0.update(bytes);
+    }
+
+    fn finish(&self) -> u64 {
+        u64::from(self.0.clone().finalize())
+    }
 }

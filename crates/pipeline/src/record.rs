@@ -9,7 +9,9 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use pushgrasp_events::{RunInfo, Stage, embedded_schema};
-use pushgrasp_log::{ChannelId, LogWriter, MessageEncoding, SchemaId, StageLog, WriterOptions};
+use pushgrasp_log::{
+    ChannelId, Compression, LogWriter, MessageEncoding, SchemaId, StageLog, WriterOptions,
+};
 
 /// Which way a logged message went.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
@@ -114,8 +116,13 @@ impl Recorder {
         let instance_name = instance.map(|i| i.to_string());
         let log = StageLog::new(&info.run_id, stage.name(), instance_name.as_deref())?;
         let mut options = WriterOptions::default();
-        // zstd level 1: most of the default level's compression at a fraction of its cost.
-        options.compression_level = 1;
+        // Uncompressed chunks. A run's logs hold about ten times the bytes of
+        // the zstd files, but compressing them (even at zstd level 1) was the
+        // largest part of what recording cost an in-process run: at rho 20,
+        // |Phi| 9, N = 100 about 43 M of the 79 M extra instructions, and
+        // 17 of the 43 points of `bench --pipeline`'s overhead (lz4: 6 points
+        // less). Every chunk still carries its CRC, so damage is still found.
+        options.compression = Compression::None;
         // Flushed chunks survive a killed process (they are in the page cache);
         // fsync only adds power-loss safety, at several milliseconds per file.
         options.sync_interval = None;

@@ -246,20 +246,39 @@ pub fn log_scene<M: StageMachine>(
     model: Option<&pushgrasp_core::ObjectModel>,
     report: Option<&pushgrasp_core::PlanReport>,
 ) -> Result<(), HostError> {
-    let (Some(recorder), Some(model)) = (plan.recorder_mut(), model) else {
+    let (true, Some(model)) = (plan.recorder_mut().is_some(), model) else {
         return Ok(());
     };
+    let scene = scene_json(model, report, &scene_perturbations(model));
+    write_scene(plan, &scene)
+}
+
+/// The perturbations a scene draws (the first [`SCENE_PERTURBATIONS`]).
+fn scene_perturbations(model: &pushgrasp_core::ObjectModel) -> Vec<pushgrasp_core::Perturbation> {
     let shown = SCENE_PERTURBATIONS.min(model.params.perturbations as u64);
-    let perturbations: Vec<_> = (0..shown).map(|k| model.perturbation(k)).collect();
+    (0..shown).map(|k| model.perturbation(k)).collect()
+}
+
+/// The `foxglove.SceneUpdate` JSON of `model` (and its plan), stamped now.
+fn scene_json(
+    model: &pushgrasp_core::ObjectModel,
+    report: Option<&pushgrasp_core::PlanReport>,
+    perturbations: &[pushgrasp_core::Perturbation],
+) -> Vec<u8> {
     let now = pushgrasp_log::now_ns().unwrap_or(0);
-    let scene =
-        pushgrasp_scene::foxglove_scene_update_json(model, report, &perturbations, now, 1.0);
-    recorder.log_json(
-        "viz",
-        pushgrasp_scene::FOXGLOVE_SCENE_UPDATE_SCHEMA_NAME,
-        pushgrasp_scene::FOXGLOVE_SCENE_UPDATE_SCHEMA.as_bytes(),
-        &scene,
-    )?;
+    pushgrasp_scene::foxglove_scene_update_json(model, report, perturbations, now, 1.0)
+}
+
+/// Logs a scene from [`scene_json`] on `/plan/viz`, when the plan stage records.
+fn write_scene<M: StageMachine>(plan: &mut StageHost<M>, scene: &[u8]) -> Result<(), HostError> {
+    if let Some(recorder) = plan.recorder_mut() {
+        recorder.log_json(
+            "viz",
+            pushgrasp_scene::FOXGLOVE_SCENE_UPDATE_SCHEMA_NAME,
+            pushgrasp_scene::FOXGLOVE_SCENE_UPDATE_SCHEMA.as_bytes(),
+            scene,
+        )?;
+    }
     Ok(())
 }
 
@@ -351,7 +370,14 @@ pub fn run_in_process(
         .ok_or(RunError::Lost("contour"))?;
     contour.finish().map_err(contour_fail)?;
     let core_model = model.to_model().ok();
-    log_scene(&mut plan, core_model.as_ref(), None).map_err(plan_fail)?;
+    // The scene's perturbations are drawn once, for the opening scene and the final one.
+    let scene_model = match (&core_model, config.record_dir.is_some()) {
+        (Some(m), true) => Some((m, scene_perturbations(m))),
+        _ => None,
+    };
+    if let Some((m, perturbations)) = &scene_model {
+        write_scene(&mut plan, &scene_json(m, None, perturbations)).map_err(plan_fail)?;
+    }
 
     // The model goes into every inbox before any stage thread runs. Sent
     // later, one receiver could react to it (a worker's results) before the
@@ -442,6 +468,14 @@ pub fn run_in_process(
             // The result is in (or the run failed): the perturb stage and any worker
             // still busy with a lease past the stop point finish their logs and exit.
             routes.shutdown();
+            // Built while the stage threads finish their logs: the final scene is a pure
+            // function of the model and the report, and the run's last serial step otherwise.
+            let final_scene = match (&outcome, &scene_model) {
+                (Ok(r), Some((m, perturbations))) => {
+                    Some(scene_json(m, Some(&r.report), perturbations))
+                }
+                _ => None,
+            };
             // The first stage error wins.
             let mut first_error = None;
             for h in handles {
@@ -455,8 +489,8 @@ pub fn run_in_process(
                     }
                 }
             }
-            if let Ok(r) = &outcome {
-                log_scene(&mut plan, core_model.as_ref(), Some(&r.report)).map_err(plan_fail)?;
+            if let Some(scene) = &final_scene {
+                write_scene(&mut plan, scene).map_err(plan_fail)?;
             }
             plan.finish().map_err(plan_fail)?;
             match first_error {

@@ -11,6 +11,7 @@ use pushgrasp_core::{ObjectModel, Perturbation, PlanReport, Point};
 use serde::Serialize;
 use serde::ser::{SerializeSeq, Serializer};
 use serde_json::Value;
+use serde_json::ser::Formatter as _;
 
 use crate::color::{Rgb, fixed, q_color};
 use crate::geometry::{
@@ -88,11 +89,7 @@ pub fn foxglove_scene_update_json(
 ) -> Vec<u8> {
     let scene = scene_update(model, report, perturbations, timestamp_ns, scale);
     let mut out = Vec::with_capacity(scene.size_hint());
-    let mut serializer = serde_json::Serializer::with_formatter(&mut out, ShortNumbers);
-    // Writing into a Vec cannot fail, and every map has string keys.
-    if scene.serialize(&mut serializer).is_err() {
-        out.clear();
-    }
+    scene.write_json(&mut Json { out: &mut out });
     out
 }
 
@@ -507,6 +504,248 @@ impl SceneUpdate {
         }
         n
     }
+}
+
+/// Writes JSON text into a buffer: the bytes serde_json writes with
+/// [`ShortNumbers`] for the derived `Serialize` impls above, without serde's
+/// calls per field, which were most of the cost of a recorded run's scene (a
+/// plan's scene has two points and two colours per candidate: 5,180 of each
+/// for `l_bracket` at rho 20, |Phi| 9). A test compares the two byte for byte.
+struct Json<'a> {
+    out: &'a mut Vec<u8>,
+}
+
+impl Json<'_> {
+    fn raw(&mut self, text: &str) {
+        self.out.extend_from_slice(text.as_bytes());
+    }
+
+    /// `"name":`, for a field name that needs no escaping.
+    fn key(&mut self, name: &str) {
+        self.out.push(b'"');
+        self.raw(name);
+        self.out.extend_from_slice(b"\":");
+    }
+
+    fn f64(&mut self, v: f64) {
+        // As serde_json: a non-finite number is `null`. Writing into a Vec cannot fail.
+        if !v.is_finite() || ShortNumbers.write_f64(self.out, v).is_err() {
+            self.raw("null");
+        }
+    }
+
+    fn uint(&mut self, v: u64) {
+        let mut digits = [0u8; 20];
+        let mut at = digits.len();
+        let mut n = v;
+        loop {
+            at -= 1;
+            digits[at] = b'0' + (n % 10) as u8;
+            n /= 10;
+            if n == 0 {
+                break;
+            }
+        }
+        self.out.extend_from_slice(&digits[at..]);
+    }
+
+    fn bool(&mut self, v: bool) {
+        self.raw(if v { "true" } else { "false" });
+    }
+
+    fn string(&mut self, text: &str) {
+        // serde_json's escaping; a `&str` into a Vec cannot fail.
+        if serde_json::to_writer(&mut *self.out, text).is_err() {
+            self.raw("\"\"");
+        }
+    }
+
+    fn list<T>(&mut self, items: &[T], mut each: impl FnMut(&mut Self, &T)) {
+        self.out.push(b'[');
+        for (i, item) in items.iter().enumerate() {
+            if i > 0 {
+                self.out.push(b',');
+            }
+            each(self, item);
+        }
+        self.out.push(b']');
+    }
+}
+
+impl SceneUpdate {
+    fn write_json(&self, j: &mut Json<'_>) {
+        j.raw("{");
+        j.key("deletions");
+        j.raw("[],");
+        j.key("entities");
+        j.list(&self.entities, |j, e| e.write_json(j));
+        j.raw("}");
+    }
+}
+
+impl SceneEntity {
+    fn write_json(&self, j: &mut Json<'_>) {
+        j.raw("{");
+        j.key("timestamp");
+        self.timestamp.write_json(j);
+        j.raw(",");
+        j.key("frame_id");
+        j.string(self.frame_id);
+        j.raw(",");
+        j.key("id");
+        j.string(self.id);
+        j.raw(",");
+        j.key("lifetime");
+        self.lifetime.write_json(j);
+        j.raw(",");
+        j.key("frame_locked");
+        j.bool(self.frame_locked);
+        j.raw(",");
+        j.key("metadata");
+        j.list(&self.metadata, |j, kv| {
+            j.raw("{");
+            j.key("key");
+            j.string(kv.key);
+            j.raw(",");
+            j.key("value");
+            j.string(&kv.value);
+            j.raw("}");
+        });
+        for empty in ["arrows", "cubes", "spheres", "cylinders"] {
+            j.raw(",");
+            j.key(empty);
+            j.raw("[]");
+        }
+        j.raw(",");
+        j.key("lines");
+        j.list(&self.lines, |j, l| l.write_json(j));
+        j.raw(",");
+        j.key("triangles");
+        j.raw("[],");
+        j.key("texts");
+        j.list(&self.texts, |j, t| t.write_json(j));
+        j.raw(",");
+        j.key("models");
+        j.raw("[]}");
+    }
+}
+
+impl Time {
+    fn write_json(&self, j: &mut Json<'_>) {
+        j.raw("{");
+        j.key("sec");
+        j.uint(self.sec);
+        j.raw(",");
+        j.key("nsec");
+        j.uint(u64::from(self.nsec));
+        j.raw("}");
+    }
+}
+
+impl LinePrimitive {
+    fn write_json(&self, j: &mut Json<'_>) {
+        j.raw("{");
+        j.key("type");
+        j.uint(u64::from(self.kind));
+        j.raw(",");
+        j.key("pose");
+        self.pose.write_json(j);
+        j.raw(",");
+        j.key("thickness");
+        j.f64(self.thickness);
+        j.raw(",");
+        j.key("scale_invariant");
+        j.bool(self.scale_invariant);
+        j.raw(",");
+        j.key("points");
+        j.list(&self.points, |j, p| p.write_json(j));
+        j.raw(",");
+        j.key("color");
+        self.color.write_json(j);
+        j.raw(",");
+        j.key("colors");
+        // The two ends of an approach segment share a colour: write it once, copy it.
+        let mut last: Option<(Color, std::ops::Range<usize>)> = None;
+        j.list(&self.colors, |j, c| match &last {
+            Some((seen, text)) if seen == c => {
+                let text = text.clone();
+                j.out.extend_from_within(text);
+            }
+            _ => {
+                let start = j.out.len();
+                c.write_json(j);
+                last = Some((*c, start..j.out.len()));
+            }
+        });
+        j.raw(",");
+        j.key("indices");
+        j.raw("[]}");
+    }
+}
+
+impl TextPrimitive {
+    fn write_json(&self, j: &mut Json<'_>) {
+        j.raw("{");
+        j.key("pose");
+        self.pose.write_json(j);
+        j.raw(",");
+        j.key("billboard");
+        j.bool(self.billboard);
+        j.raw(",");
+        j.key("font_size");
+        j.f64(self.font_size);
+        j.raw(",");
+        j.key("scale_invariant");
+        j.bool(self.scale_invariant);
+        j.raw(",");
+        j.key("color");
+        self.color.write_json(j);
+        j.raw(",");
+        j.key("text");
+        j.string(&self.text);
+        j.raw("}");
+    }
+}
+
+impl Pose {
+    fn write_json(&self, j: &mut Json<'_>) {
+        let (p, o) = (&self.position, &self.orientation);
+        j.raw("{");
+        j.key("position");
+        write_fields(j, &[("x", p.x), ("y", p.y), ("z", p.z)]);
+        j.raw(",");
+        j.key("orientation");
+        write_fields(j, &[("x", o.x), ("y", o.y), ("z", o.z), ("w", o.w)]);
+        j.raw("}");
+    }
+}
+
+impl Point3 {
+    fn write_json(&self, j: &mut Json<'_>) {
+        write_fields(j, &[("x", self.x), ("y", self.y), ("z", self.z)]);
+    }
+}
+
+impl Color {
+    fn write_json(&self, j: &mut Json<'_>) {
+        write_fields(
+            j,
+            &[("r", self.r), ("g", self.g), ("b", self.b), ("a", self.a)],
+        );
+    }
+}
+
+/// An object of number fields, in order.
+fn write_fields(j: &mut Json<'_>, fields: &[(&str, f64)]) {
+    j.raw("{");
+    for (i, &(name, v)) in fields.iter().enumerate() {
+        if i > 0 {
+            j.raw(",");
+        }
+        j.key(name);
+        j.f64(v);
+    }
+    j.raw("}");
 }
 
 struct Ctx {
