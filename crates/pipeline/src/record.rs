@@ -1,12 +1,13 @@
 //! Recording: one MCAP file per stage, logging every message it receives and sends.
 //!
 //! Channels are `/<stage>/in/<event>` and `/<stage>/out/<event>` (CBOR, with
-//! the event's JSON Schema from `schemas/`), plus `/<stage>/rejected` (JSON)
-//! for bytes that did not decode. The file's `run_info` metadata record holds
-//! the run's identity and every parameter.
+//! the event's JSON Schema from `schemas/`, without its indentation), plus
+//! `/<stage>/rejected` (JSON) for bytes that did not decode. The file's
+//! `run_info` metadata record holds the run's identity and every parameter.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, OnceLock};
 
 use pushgrasp_events::{RunInfo, Stage, embedded_schema};
 use pushgrasp_log::{
@@ -59,6 +60,51 @@ const REJECTED_SCHEMA: &[u8] = br#"{
   "required": ["error", "length", "head_hex"]
 }
 "#;
+
+/// An embedded schema as the logs hold it: [`compact_json`] of the committed
+/// file, made once per process. The files are indented for reading; without
+/// the indentation they are about half the bytes, and every stage log
+/// registers several (about 500 KB a run at first), which the MCAP writer
+/// hashes twice, copies and repeats in the file's summary.
+fn logged_schema(committed: &'static str) -> Arc<str> {
+    static COMPACT: OnceLock<Mutex<HashMap<usize, Arc<str>>>> = OnceLock::new();
+    // A `&'static str` is never freed, so its address names its content.
+    let key = committed.as_ptr() as usize;
+    let cache = COMPACT.get_or_init(Default::default);
+    if let Some(text) = cache.lock().ok().and_then(|map| map.get(&key).cloned()) {
+        return text;
+    }
+    let text: Arc<str> = compact_json(committed).into();
+    if let Ok(mut map) = cache.lock() {
+        map.insert(key, text.clone());
+    }
+    text
+}
+
+/// `json` without the whitespace between its tokens (the same JSON document).
+/// Byte by byte: whitespace, quotes and backslashes are ASCII, and no byte of a
+/// multi-byte UTF-8 character is.
+pub fn compact_json(json: &str) -> String {
+    let mut out = Vec::with_capacity(json.len());
+    let (mut in_string, mut escaped) = (false, false);
+    for &b in json.as_bytes() {
+        if in_string {
+            out.push(b);
+            if escaped {
+                escaped = false;
+            } else if b == b'\\' {
+                escaped = true;
+            } else if b == b'"' {
+                in_string = false;
+            }
+        } else if !matches!(b, b' ' | b'\t' | b'\n' | b'\r') {
+            in_string = b == b'"';
+            out.push(b);
+        }
+    }
+    // Only ASCII bytes outside strings were dropped, so this is UTF-8.
+    String::from_utf8(out).unwrap_or_else(|_| json.to_owned())
+}
 
 /// The `run_info` metadata map of a run.
 pub fn run_info_map(
@@ -154,7 +200,7 @@ impl Recorder {
                 let schema_id = match self.schemas.get(schema) {
                     Some(&s) => s,
                     None => {
-                        let text = embedded_schema(schema).unwrap_or("{}");
+                        let text = logged_schema(embedded_schema(schema).unwrap_or("{}"));
                         let id = self.writer.add_schema(schema, text.as_bytes())?;
                         self.schemas.insert(schema.to_string(), id);
                         id
@@ -203,19 +249,21 @@ impl Recorder {
         Ok(())
     }
 
-    /// Writes an extra JSON channel (e.g. a Foxglove scene) with its schema.
+    /// Writes an extra JSON channel (e.g. a Foxglove scene) with its JSON Schema.
     pub fn log_json(
         &mut self,
         stream: &str,
         schema_name: &str,
-        schema: &[u8],
+        schema: &'static str,
         json: &[u8],
     ) -> Result<(), pushgrasp_log::Error> {
         let key = (Direction::Out, format!("json:{stream}"));
         let channel = match self.channels.get(&key) {
             Some(&c) => c,
             None => {
-                let id = self.writer.add_schema(schema_name, schema)?;
+                let id = self
+                    .writer
+                    .add_schema(schema_name, logged_schema(schema).as_bytes())?;
                 let c =
                     self.writer
                         .add_channel(stream, id, MessageEncoding::Json, &BTreeMap::new())?;
@@ -240,5 +288,35 @@ impl Recorder {
     /// Finishes the file (summary, index, end magic).
     pub fn finish(self) -> Result<PathBuf, pushgrasp_log::Error> {
         self.writer.finish().map(|s| s.path)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_logged_schema_is_the_committed_json_without_its_whitespace() {
+        let mut names: Vec<&str> = crate::routing::TABLE
+            .iter()
+            .map(|(name, _)| *name)
+            .collect();
+        names.sort_unstable();
+        names.dedup();
+        assert!(names.len() > 10, "{names:?}");
+        for name in names {
+            let committed = embedded_schema(name).unwrap_or_default();
+            let logged = logged_schema(committed);
+            let parsed = |text: &str| serde_json::from_str::<serde_json::Value>(text).ok();
+            assert!(parsed(committed).is_some(), "{name}");
+            assert_eq!(parsed(&logged), parsed(committed), "{name}");
+            assert!(logged.len() * 10 < committed.len() * 7, "{name}");
+            assert!(!logged.contains('\n'), "{name}");
+        }
+        let tricky = "{ \"a b\" : [1, \"x\\\" \\\\\", {\"c\":\"\\t \"}] }";
+        assert_eq!(
+            compact_json(tricky),
+            "{\"a b\":[1,\"x\\\" \\\\\",{\"c\":\"\\t \"}]}"
+        );
     }
 }

@@ -275,7 +275,7 @@ fn write_scene<M: StageMachine>(plan: &mut StageHost<M>, scene: &[u8]) -> Result
         recorder.log_json(
             "viz",
             pushgrasp_scene::FOXGLOVE_SCENE_UPDATE_SCHEMA_NAME,
-            pushgrasp_scene::FOXGLOVE_SCENE_UPDATE_SCHEMA.as_bytes(),
+            pushgrasp_scene::FOXGLOVE_SCENE_UPDATE_SCHEMA,
             scene,
         )?;
     }

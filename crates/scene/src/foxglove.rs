@@ -572,6 +572,39 @@ impl Json<'_> {
     }
 }
 
+impl Json<'_> {
+    /// [`list`](Self::list) that copies the text of an item equal to one of the two before it
+    /// instead of writing it again: an approach segment's two ends share a colour, and the
+    /// segments of one contact point (one per approach angle) share their first end. Items
+    /// are compared by `key`, their numbers' bits (0.0 and -0.0 are written differently).
+    fn list_reusing<T, K: PartialEq>(
+        &mut self,
+        items: &[T],
+        key: fn(&T) -> K,
+        write: fn(&T, &mut Self),
+    ) {
+        let mut recent: [Option<(K, std::ops::Range<usize>)>; 2] = [None, None];
+        self.out.push(b'[');
+        for (i, item) in items.iter().enumerate() {
+            if i > 0 {
+                self.out.push(b',');
+            }
+            let seen = recent
+                .iter()
+                .flatten()
+                .find(|(seen, _)| *seen == key(item))
+                .map(|(_, text)| text.clone());
+            let start = self.out.len();
+            match seen {
+                Some(text) => self.out.extend_from_within(text),
+                None => write(item, self),
+            }
+            recent[i % 2] = Some((key(item), start..self.out.len()));
+        }
+        self.out.push(b']');
+    }
+}
+
 impl SceneUpdate {
     fn write_json(&self, j: &mut Json<'_>) {
         j.raw("{");
@@ -658,25 +691,13 @@ impl LinePrimitive {
         j.bool(self.scale_invariant);
         j.raw(",");
         j.key("points");
-        j.list(&self.points, |j, p| p.write_json(j));
+        j.list_reusing(&self.points, Point3::bits, Point3::write_json);
         j.raw(",");
         j.key("color");
         self.color.write_json(j);
         j.raw(",");
         j.key("colors");
-        // The two ends of an approach segment share a colour: write it once, copy it.
-        let mut last: Option<(Color, std::ops::Range<usize>)> = None;
-        j.list(&self.colors, |j, c| match &last {
-            Some((seen, text)) if seen == c => {
-                let text = text.clone();
-                j.out.extend_from_within(text);
-            }
-            _ => {
-                let start = j.out.len();
-                c.write_json(j);
-                last = Some((*c, start..j.out.len()));
-            }
-        });
+        j.list_reusing(&self.colors, Color::bits, Color::write_json);
         j.raw(",");
         j.key("indices");
         j.raw("[]}");
@@ -721,12 +742,25 @@ impl Pose {
 }
 
 impl Point3 {
+    fn bits(&self) -> [u64; 3] {
+        [self.x.to_bits(), self.y.to_bits(), self.z.to_bits()]
+    }
+
     fn write_json(&self, j: &mut Json<'_>) {
         write_fields(j, &[("x", self.x), ("y", self.y), ("z", self.z)]);
     }
 }
 
 impl Color {
+    fn bits(&self) -> [u64; 4] {
+        [
+            self.r.to_bits(),
+            self.g.to_bits(),
+            self.b.to_bits(),
+            self.a.to_bits(),
+        ]
+    }
+
     fn write_json(&self, j: &mut Json<'_>) {
         write_fields(
             j,
