@@ -245,6 +245,18 @@ impl Publisher {
     ///   yet cleaned up, is only reached once it connects its end).
     /// * [`IpcError::Iceoryx`] otherwise.
     pub fn send(&self, payload: &[u8]) -> Result<usize> {
+        let reached = self.send_unrung(payload)?;
+        self.ring()?;
+        Ok(reached)
+    }
+
+    /// Like [`Publisher::send`] but leaves the subscribers asleep: for a burst of samples,
+    /// rung once with [`Publisher::ring`] after the last (every wake-up costs the receivers
+    /// a context switch). Ring before the subscribers' buffer can fill.
+    ///
+    /// # Errors
+    /// As [`Publisher::send`].
+    pub fn send_unrung(&self, payload: &[u8]) -> Result<usize> {
         let name = self.topic.service_name();
         if payload.len() > self.max_payload {
             return Err(IpcError::PayloadTooLarge {
@@ -270,8 +282,15 @@ impl Publisher {
             std::thread::sleep(Duration::from_micros(200));
         };
         self.subscribers_seen.set(self.subscriber_count());
-        self.bell.ring()?;
         Ok(reached)
+    }
+
+    /// Wakes the subscribers (after [`Publisher::send_unrung`]).
+    ///
+    /// # Errors
+    /// [`IpcError::Iceoryx`] if the notification fails.
+    pub fn ring(&self) -> Result<()> {
+        self.bell.ring().map(drop)
     }
 
     fn send_once(&self, payload: &[u8]) -> Result<usize> {

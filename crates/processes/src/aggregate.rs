@@ -166,10 +166,31 @@ fn one_run(
             }
         }
         inputs.extend(results.recv_all()?);
+        let mut out = Vec::new();
         for bytes in inputs {
-            publish(deliver(&mut host, None, &bytes)?)?;
+            out.extend(deliver(&mut host, None, &bytes)?);
         }
+        publish(without_superseded_progress(out))?;
     };
     host.finish()?;
     result
+}
+
+/// The outputs to publish of one pass over the inputs: a progress event followed by a
+/// later one of the same pass is left out (it is logged all the same). Every control
+/// message wakes every stage and the plan process; a subscriber keeps only the newest
+/// samples anyway, and each progress says everything the earlier ones did.
+fn without_superseded_progress(
+    out: Vec<pushgrasp_pipeline::Outgoing>,
+) -> Vec<pushgrasp_pipeline::Outgoing> {
+    let last_progress = out
+        .iter()
+        .rposition(|o| matches!(o.event, pushgrasp_events::Event::Progress(_)));
+    out.into_iter()
+        .enumerate()
+        .filter(|(i, o)| {
+            !matches!(o.event, pushgrasp_events::Event::Progress(_)) || Some(*i) == last_progress
+        })
+        .map(|(_, o)| o)
+        .collect()
 }

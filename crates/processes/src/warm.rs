@@ -187,6 +187,9 @@ pub struct WarmSupervisor {
     /// not wait for them: the other workers go on, and each is started when due
     /// (during a run, handed that run).
     replacements: Vec<(Instant, u64)>,
+    /// The last run was answered before its processes were told to end it (it was not
+    /// recorded, so nothing waits for its logs): [`WarmSupervisor::settle`] ends it.
+    unsettled: bool,
 }
 
 impl std::fmt::Debug for WarmSupervisor {
@@ -228,6 +231,7 @@ impl WarmSupervisor {
             failed: None,
             stalled: None,
             replacements: Vec::new(),
+            unsettled: false,
         };
         if let Err(e) = supervisor.start_generation() {
             supervisor.stop_generation();
@@ -438,6 +442,7 @@ impl WarmSupervisor {
     /// The restart limit was reached (the pipeline then refuses every run), or
     /// a process could not be started again.
     pub fn heal(&mut self) -> Result<(), ProcessError> {
+        self.settle();
         let mut dead_workers = Vec::new();
         let mut dead_other = None;
         for c in &mut self.generation.children {
@@ -562,6 +567,7 @@ impl WarmSupervisor {
         run: &WarmRequest<'_>,
         mut on_progress: impl FnMut(&Progress),
     ) -> Result<WarmServed, ProcessError> {
+        self.settle();
         if let Some(why) = &self.failed {
             return Err(ProcessError::Failed(why.clone()));
         }
@@ -643,6 +649,9 @@ impl WarmSupervisor {
             &mut on_progress,
         );
         let stage_died = matches!(outcome, Err(ProcessError::PeerDied(_)));
+        // A result nobody records is answered at once; the processes end the run
+        // meanwhile, before the next one ([`WarmSupervisor::settle`]).
+        let answer_first = outcome.is_ok() && run.record_dir.is_none();
         // A worker that died after the last tick of the run is reported too (it is
         // replaced before the next run); `end_run` reaps it, so look before.
         let running: Vec<u64> = self
@@ -652,7 +661,11 @@ impl WarmSupervisor {
             .filter(|c| matches!(c.kind, StageKind::Worker(_)) && c.exited.is_none())
             .map(|c| c.id)
             .collect();
-        self.end_run();
+        if answer_first {
+            self.unsettled = true;
+        } else {
+            self.end_run();
+        }
         for c in &mut self.generation.children {
             if running.contains(&c.id) && c.reap() {
                 lost_workers.push(c.describe_exit());
@@ -831,6 +844,16 @@ impl WarmSupervisor {
         })();
         self.generation.ports = Some(ports);
         outcome
+    }
+
+    /// Ends a run that was answered before its processes ended it, and waits until they
+    /// did (see [`WarmSupervisor::end_run`]). Every run and [`WarmSupervisor::heal`]
+    /// does it first; the owner of the supervisor calls it right after handing the
+    /// answer on, so that the next run rarely waits for it.
+    pub fn settle(&mut self) {
+        if std::mem::take(&mut self.unsettled) {
+            self.end_run();
+        }
     }
 
     /// Ends the run in every process that has it and waits (up to the stop

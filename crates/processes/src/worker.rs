@@ -28,6 +28,10 @@ enum Source {
 /// How long a worker waits for a work server before giving up.
 const NO_SERVER_LIMIT: Duration = Duration::from_secs(10);
 
+/// Results sent before the aggregator is woken, at most (well below its buffer, so a
+/// sleeping aggregator never holds a send back).
+const RING_EVERY: usize = 32;
+
 /// How long a worker keeps retrying results the aggregator does not take.
 const GIVE_UP_AFTER: Duration = Duration::from_secs(30);
 
@@ -120,7 +124,7 @@ fn one_run(
     // The plan result is out: every result of ours has been folded.
     let mut decided = false;
 
-    let result = 'run: loop {
+    let result = loop {
         // While the work server is not there yet, look again soon rather than at the next tick.
         let sleep = if unrequested.is_some() {
             RETRY_SLEEP
@@ -203,24 +207,40 @@ fn one_run(
                 Err(e) => break Err(e.into()),
             }
         }
-        while let Some(bytes) = unsent.front() {
-            match results.send(bytes) {
+        // A batch's results wake the aggregator once, not once per result.
+        let mut unrung = 0;
+        let sent = loop {
+            let Some(bytes) = unsent.front() else {
+                break Ok(());
+            };
+            if unrung == RING_EVERY {
+                results.ring()?;
+                unrung = 0;
+            }
+            match results.send_unrung(bytes) {
                 Ok(_) => {
                     unsent.pop_front();
                     stuck_since = None;
+                    unrung += 1;
                 }
                 Err(IpcError::Backpressure { .. } | IpcError::NoSubscriber { .. }) => {
                     let since = *stuck_since.get_or_insert_with(std::time::Instant::now);
                     if since.elapsed() > GIVE_UP_AFTER {
-                        break 'run Err(ProcessError::Failed(format!(
+                        break Err(ProcessError::Failed(format!(
                             "the aggregator has not taken results for {} s",
                             GIVE_UP_AFTER.as_secs()
                         )));
                     }
-                    break;
+                    break Ok(());
                 }
-                Err(e) => break 'run Err(e.into()),
+                Err(e) => break Err(e.into()),
             }
+        };
+        if unrung > 0 {
+            results.ring()?;
+        }
+        if let Err(e) = sent {
+            break Err(e);
         }
         // Published results live in this process's shared memory until the
         // aggregator has read them: stay (idle) until the run is decided.

@@ -184,6 +184,13 @@ impl WarmPipeline {
         self.workers
     }
 
+    /// Lets the processes finish the last run if it was answered before they ended it
+    /// (an unrecorded run is); the next run does it otherwise. Call it once the answer is
+    /// handed on.
+    pub fn settle(&mut self) {
+        self.supervisor.settle();
+    }
+
     /// Starts again whatever stage process died since the last run (every run
     /// does this first; calling it while idle keeps the restart off the next
     /// run's latency).
@@ -435,8 +442,13 @@ fn serve(mut pipeline: WarmPipeline, commands: &Receiver<Command>, snapshot: &Mu
                 let outcome = pipeline.execute(&run, |p| {
                     let _ = updates.send(Update::Progress(p.clone()));
                 });
-                *lock(snapshot) = Snapshot::of(&pipeline);
+                // The restart count first (the station reports the restarts of the run
+                // with its answer); the rest once the processes have ended the run.
+                let health = pipeline.health();
+                lock(snapshot).health = health;
                 let _ = updates.send(Update::Done(Box::new(outcome)));
+                pipeline.settle();
+                *lock(snapshot) = Snapshot::of(&pipeline);
             }
             Ok(Command::Shutdown { reply }) => {
                 let _ = reply.send(pipeline.shutdown());

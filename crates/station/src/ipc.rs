@@ -4,9 +4,12 @@
 //! iceoryx2 config) under the per-user root `/tmp/pushgrasp-<uid>/`, and serves one
 //! request-response service, `pushgrasp/station/NAME/plan`, whose request and response
 //! payloads are slices of `u8` (user headers `()`): one CBOR [`StationRequest`] in, one CBOR
-//! [`StationResponse`] out. There are no event services: the station looks for requests about
-//! every millisecond, and a client polls its pending response. See the README's "Station
-//! wire format" for writing a client in another language.
+//! [`StationResponse`] out. Two event services carry wake-ups so that neither side waits on
+//! a poll: a client notifies `pushgrasp/station/NAME/plan/requests` after sending a request,
+//! and the station notifies `pushgrasp/station/NAME/plan/answers` after each response. Both
+//! are optional for a client: the station also looks for requests about every millisecond,
+//! and a client may poll its pending response instead. See the README's "Station wire
+//! format" for writing a client in another language.
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -15,6 +18,8 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::active_request::ActiveRequest;
 use iceoryx2::port::client::Client;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::server::Server;
 use iceoryx2::prelude::{AllocationStrategy, Node, NodeBuilder, NodeName, ServiceName, ipc};
 use pushgrasp_ipc::{IpcConfig, Prefix};
@@ -22,8 +27,12 @@ use pushgrasp_ipc::{IpcConfig, Prefix};
 use crate::service::{Interface, Station};
 use crate::wire::{StationRequest, StationResponse, WireError, from_cbor, to_cbor};
 
-/// How often the server looks for new requests when idle.
+/// How often the server looks for new requests without a wake-up (clients that do not
+/// notify), and for answers while a request is in flight.
 const POLL: Duration = Duration::from_millis(1);
+/// The longest a client waits on the answers event before looking at its request again (a
+/// station that does not notify; a notification missed while the client was busy).
+const CLIENT_PAUSE_MAX: Duration = Duration::from_millis(2);
 /// Requests one client may have outstanding.
 const ACTIVE_REQUESTS_PER_CLIENT: usize = 4;
 /// Clients at the same time.
@@ -79,6 +88,89 @@ pub fn warm_prefix(name: &str) -> Result<Prefix, StationIpcError> {
 /// The request-response service of station `name`.
 pub fn service_name(name: &str) -> String {
     format!("pushgrasp/station/{name}/plan")
+}
+
+/// The event service a client notifies after sending a request to station `name`.
+pub fn requests_event_name(name: &str) -> String {
+    format!("pushgrasp/station/{name}/plan/requests")
+}
+
+/// The event service station `name` notifies after each response.
+pub fn answers_event_name(name: &str) -> String {
+    format!("pushgrasp/station/{name}/plan/answers")
+}
+
+type EventFactory = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
+
+/// Opens (or, for the station, creates) the wake-up event service `service`.
+fn event_service(
+    node: &Node<ipc::Service>,
+    service: &str,
+    create: bool,
+) -> Result<EventFactory, StationIpcError> {
+    let svc = ServiceName::new(service).map_err(|e| iox("event service name")(&e))?;
+    let builder = node.service_builder(&svc).event();
+    if create {
+        builder
+            .max_listeners(MAX_CLIENTS + 1)
+            .max_notifiers(MAX_CLIENTS + 1)
+            .max_nodes(MAX_CLIENTS + 2)
+            .disable_notifier_created_event()
+            .disable_notifier_dropped_event()
+            .disable_notifier_dead_event()
+            .disable_deadline()
+            .open_or_create()
+            .map_err(|e| iox("create the station's event service")(&e))
+    } else {
+        builder
+            .open()
+            .map_err(|e| iox("open the station's event service")(&e))
+    }
+}
+
+/// The station's wake-up ports: it listens for requests and rings after answers.
+struct ServerWakeups {
+    requests: Listener<ipc::Service>,
+    answers: Notifier<ipc::Service>,
+    _factories: (EventFactory, EventFactory),
+}
+
+impl ServerWakeups {
+    fn create(node: &Node<ipc::Service>, name: &str) -> Result<ServerWakeups, StationIpcError> {
+        let requests = event_service(node, &requests_event_name(name), true)?;
+        let answers = event_service(node, &answers_event_name(name), true)?;
+        Ok(ServerWakeups {
+            requests: requests
+                .listener_builder()
+                .create()
+                .map_err(|e| iox("create the requests listener")(&e))?,
+            answers: answers
+                .notifier_builder()
+                .create()
+                .map_err(|e| iox("create the answers notifier")(&e))?,
+            _factories: (requests, answers),
+        })
+    }
+}
+
+/// A client's wake-up ports: it rings after a request and listens for answers.
+struct ClientWakeups {
+    requests: Notifier<ipc::Service>,
+    answers: Listener<ipc::Service>,
+    _factories: (EventFactory, EventFactory),
+}
+
+impl ClientWakeups {
+    /// `None` when the station has no event services (then the client polls).
+    fn open(node: &Node<ipc::Service>, name: &str) -> Option<ClientWakeups> {
+        let requests = event_service(node, &requests_event_name(name), false).ok()?;
+        let answers = event_service(node, &answers_event_name(name), false).ok()?;
+        Some(ClientWakeups {
+            requests: requests.notifier_builder().create().ok()?,
+            answers: answers.listener_builder().create().ok()?,
+            _factories: (requests, answers),
+        })
+    }
 }
 
 type Factory = iceoryx2::service::port_factory::request_response::PortFactory<
@@ -157,12 +249,14 @@ impl IpcServer {
                             .allocation_strategy(AllocationStrategy::PowerOfTwo)
                             .create()
                             .map_err(|e| iox("create server")(&e))?;
-                        Ok((node, factory, server))
+                        let wakeups = ServerWakeups::create(&node, &name)?;
+                        Ok((node, factory, server, wakeups))
                     });
                     match ports {
-                        Ok((node, factory, server)) => {
+                        Ok((node, factory, server, wakeups)) => {
                             let _ = ready_tx.send(Ok(()));
-                            serve(&station, &node, &server, &stop);
+                            serve(&station, &node, &server, &wakeups, &stop);
+                            drop(wakeups);
                             drop(server);
                             drop(factory);
                             drop(node);
@@ -212,6 +306,7 @@ fn serve(
     station: &Station,
     node: &Node<ipc::Service>,
     server: &Server<ipc::Service, [u8], (), [u8], ()>,
+    wakeups: &ServerWakeups,
     stop: &AtomicBool,
 ) {
     type Active = ActiveRequest<ipc::Service, [u8], (), [u8], ()>;
@@ -253,23 +348,32 @@ fn serve(
                 }
                 Err(e) => {
                     let response = station.bad_request(Interface::Ipc, e.to_string());
-                    respond(active, &response);
+                    respond(active, &response, wakeups);
                 }
             }
         }
+        if pending.is_empty() {
+            // Idle: sleep until a client rings (or the poll for clients that do not).
+            let _ = wakeups.requests.timed_wait(|_| {}, POLL);
+            continue;
+        }
+        // A request is in flight: its answer comes on the channel. Later requests wait at
+        // most a poll (the station runs one request at a time anyway).
         match answers_rx.recv_timeout(POLL) {
             Ok((token, response)) => {
                 if let Some(active) = pending.remove(&token) {
-                    respond(active, &response);
+                    respond(active, &response, wakeups);
                 }
                 while let Ok((token, response)) = answers_rx.try_recv() {
                     if let Some(active) = pending.remove(&token) {
-                        respond(active, &response);
+                        respond(active, &response, wakeups);
                     }
                 }
             }
             Err(mpsc::RecvTimeoutError::Timeout | mpsc::RecvTimeoutError::Disconnected) => {}
         }
+        // Consumed here so that the next idle wait does not return at once for them.
+        let _ = wakeups.requests.try_wait(|_| {});
         if last_cleanup.elapsed() > Duration::from_secs(1) {
             // Clients that died leave their ports registered until someone cleans up.
             let _ = node.try_cleanup_dead_nodes();
@@ -278,7 +382,11 @@ fn serve(
     }
 }
 
-fn respond(active: ActiveRequest<ipc::Service, [u8], (), [u8], ()>, response: &StationResponse) {
+fn respond(
+    active: ActiveRequest<ipc::Service, [u8], (), [u8], ()>,
+    response: &StationResponse,
+    wakeups: &ServerWakeups,
+) {
     let bytes = to_cbor(response);
     if !active.is_connected() {
         return;
@@ -291,18 +399,24 @@ fn respond(active: ActiveRequest<ipc::Service, [u8], (), [u8], ()>, response: &S
                 .send()
                 .map_err(|e| format!("{e:?}"))
         });
-    if let Err(message) = sent {
-        crate::service::event(
+    match sent {
+        Ok(()) => {
+            // Every waiting client wakes and looks at its own request.
+            let _ = wakeups.answers.notify();
+        }
+        Err(message) => crate::service::event(
             "ipc_error",
             serde_json::json!({ "message": format!("respond: {message}") }),
-        );
+        ),
     }
 }
 
 /// A client of station `name` (what `pushgrasp request --station` uses).
 pub struct StationClient {
-    // Field order: the port goes before the node.
+    // Field order: the ports go before the node.
     client: Client<ipc::Service, [u8], (), [u8], ()>,
+    // Boxed: the ports are large, and a client is often held in an enum.
+    wakeups: Option<Box<ClientWakeups>>,
     _factory: Factory,
     _node: Node<ipc::Service>,
 }
@@ -324,6 +438,7 @@ impl StationClient {
             .map_err(|e| iox("create client")(&e))?;
         Ok(StationClient {
             client,
+            wakeups: ClientWakeups::open(&node, name).map(Box::new),
             _factory: factory,
             _node: node,
         })
@@ -355,9 +470,13 @@ impl StationClient {
             .write_from_slice(bytes)
             .send()
             .map_err(|e| iox("send request")(&e))?;
+        if let Some(w) = &self.wakeups {
+            let _ = w.requests.notify();
+        }
         let start = Instant::now();
-        // Poll often at first (most answers take a few milliseconds), then less: many
-        // waiting clients must not take the cores the station plans on.
+        // Without the station's wake-ups: poll often at first (most answers take a few
+        // milliseconds), then less: many waiting clients must not take the cores the
+        // station plans on.
         let mut pause = Duration::from_micros(100);
         loop {
             if let Some(response) = pending.receive().map_err(|e| iox("receive")(&e))? {
@@ -372,8 +491,16 @@ impl StationClient {
             if start.elapsed() > timeout {
                 return Err(StationIpcError::Timeout(timeout));
             }
-            std::thread::sleep(pause);
-            pause = (pause * 3 / 2).min(Duration::from_millis(2));
+            match &self.wakeups {
+                // Woken by every answer the station sends; ours is looked at then.
+                Some(w) => {
+                    let _ = w.answers.timed_wait(|_| {}, CLIENT_PAUSE_MAX);
+                }
+                None => {
+                    std::thread::sleep(pause);
+                    pause = (pause * 3 / 2).min(CLIENT_PAUSE_MAX);
+                }
+            }
         }
     }
 }
