@@ -218,9 +218,7 @@ impl Allocator {
     ) -> Result<Allocator, AllocationError> {
         policy.validate().map_err(AllocationError::Policy)?;
         let rounds = policy.rounds(perturbations);
-        let beta = policy.separation().map_or(0.0, |(_, delta)| {
-            (2.0 * grasps.max(1) as f64 * rounds as f64 / delta).ln()
-        });
+        let beta = policy.bound_level(grasps, rounds);
         let gittins = match policy {
             Policy::Gittins { gamma, .. } => Some(GittinsTable::shared(gamma)),
             _ => None,

@@ -27,6 +27,13 @@ pub enum Policy {
         /// Absent (runs recorded before it existed): 1.
         #[serde(default = "constant_rounds")]
         growth: f64,
+        /// `bounds=each`: `delta` is the risk of each bound on its own (the
+        /// per-grasp confidence intervals of T-ASE-style pruning), with no
+        /// union bound over grasps and rounds, so no run-wide guarantee.
+        /// `false` (`bounds=joint`, the default and the only form before the
+        /// parameter existed) is not serialised, so older runs replay unchanged.
+        #[serde(default, skip_serializing_if = "is_false")]
+        per_bound: bool,
     },
     /// LUCB with Chernoff (KL) bounds: each round evaluates the empirical best
     /// and the `arms - 1` other grasps with the highest upper bounds; stops
@@ -95,6 +102,10 @@ fn constant_rounds() -> f64 {
     1.0
 }
 
+fn is_false(value: &bool) -> bool {
+    !*value
+}
+
 /// The largest `growth` accepted.
 pub const MAX_GROWTH: f64 = 4.0;
 
@@ -134,6 +145,7 @@ impl Policy {
                 delta,
                 round,
                 growth,
+                per_bound: false,
             },
             "lucb" => Policy::Lucb {
                 epsilon,
@@ -232,6 +244,25 @@ impl Policy {
             | Policy::Ucb { epsilon, delta, .. }
             | Policy::Gittins { epsilon, delta, .. } => Some((epsilon, delta)),
         }
+    }
+
+    /// The level `beta` of every Chernoff bound of a run over `grasps`
+    /// candidates in `rounds` rounds: by default each bound fails with
+    /// probability at most `delta / (2 |G| R)`, so that all of them hold
+    /// together with probability `1 - delta`; with `bounds=each` (prune),
+    /// each bound on its own fails with probability at most `delta / 2`.
+    /// 0 for a policy without bounds.
+    pub fn bound_level(&self, grasps: usize, rounds: u64) -> f64 {
+        let Some((_, delta)) = self.separation() else {
+            return 0.0;
+        };
+        let bounds = match *self {
+            Policy::Prune {
+                per_bound: true, ..
+            } => 2.0,
+            _ => 2.0 * grasps.max(1) as f64 * rounds as f64,
+        };
+        (bounds / delta).ln()
     }
 
     /// The evaluation budget as a fraction of the fixed run's, if any.
@@ -353,6 +384,13 @@ impl Policy {
                 "budget",
             ) => *budget = number()?,
             (Policy::Gittins { gamma, .. }, "gamma") => *gamma = number()?,
+            (Policy::Prune { per_bound, .. }, "bounds") => {
+                *per_bound = match value {
+                    "joint" => false,
+                    "each" => true,
+                    _ => return Err(format!("`bounds={value}`: expected `joint` or `each`")),
+                }
+            }
             _ => return Err(unknown()),
         }
         Ok(())
@@ -407,9 +445,11 @@ impl fmt::Display for Policy {
                 delta,
                 round,
                 growth,
+                per_bound,
             } => write!(
                 f,
-                "prune:epsilon={epsilon},delta={delta},round={round},growth={growth}"
+                "prune:epsilon={epsilon},delta={delta},round={round},growth={growth}{}",
+                if per_bound { ",bounds=each" } else { "" }
             ),
             Policy::Lucb {
                 epsilon,
@@ -472,6 +512,24 @@ mod tests {
     }
 
     #[test]
+    fn per_bound_pruning_is_written_and_stored_only_when_chosen() {
+        let each: Policy = "prune:bounds=each".parse().unwrap();
+        assert_eq!(each.to_string().parse::<Policy>(), Ok(each));
+        assert!(each.to_string().ends_with(",bounds=each"));
+        assert_eq!("prune:bounds=joint".parse::<Policy>(), "prune".parse());
+        // A recording made before the parameter existed reads as the default,
+        // and the default is stored exactly as it was then.
+        let old = r#"{"policy":"prune","epsilon":1.0,"delta":0.05,"round":5,"growth":1.25}"#;
+        let joint: Policy = serde_json::from_str(old).unwrap();
+        assert_eq!(joint, Policy::with_defaults("prune").unwrap());
+        assert_eq!(serde_json::to_string(&joint).unwrap(), old);
+        let stored = serde_json::to_string(&each).unwrap();
+        assert_eq!(serde_json::from_str::<Policy>(&stored).unwrap(), each);
+        // `delta / 2` per bound: two-sided intervals at 1 - delta.
+        assert_eq!(each.bound_level(127, 14), 40f64.ln());
+    }
+
+    #[test]
     fn bad_values_are_rejected_with_a_reason() {
         for bad in [
             "greedy",
@@ -487,6 +545,8 @@ mod tests {
             "lucb:growth=0.9",
             "ucb:growth=5",
             "gittins:growth=nan",
+            "prune:bounds=maybe",
+            "ucb:bounds=each",
         ] {
             let e = bad.parse::<Policy>().unwrap_err();
             assert_eq!(e.text, bad);

@@ -32,13 +32,18 @@ fn policies() -> impl Strategy<Value = Policy> {
         1u32..12,
         0.0..3.0f64,
         prop_oneof![Just(1.0), 1.0..2.0f64],
+        any::<bool>(),
     )
-        .prop_map(|(i, round, epsilon, growth)| {
+        .prop_map(|(i, round, epsilon, growth, each_bound)| {
             let p = Policy::with_defaults(POLICY_NAMES[i]).unwrap();
+            let bounds = match p {
+                Policy::Prune { .. } if each_bound => ",bounds=each",
+                _ => "",
+            };
             match p {
                 Policy::Fixed => p,
                 _ => format!(
-                    "{}:round={round},epsilon={epsilon},growth={growth}",
+                    "{}:round={round},epsilon={epsilon},growth={growth}{bounds}",
                     p.name()
                 )
                 .parse()
@@ -200,6 +205,32 @@ fn pruning_keeps_the_best_and_saves_evaluations() {
         let j = judge(&r, &reference, 1.0);
         wins += usize::from(j.chosen == Some(0));
         assert!(r.evaluations < r.fixed_evaluations / 2, "{}", r.evaluations);
+    }
+    assert!(wins >= 19, "{wins}");
+}
+
+#[test]
+fn pruning_with_each_bound_at_risk_delta_drops_grasps_sooner() {
+    let p = [0.95, 0.6, 0.5, 0.9, 0.3, 0.2, 0.75, 0.1];
+    let m = synthetic(&p, 2000, 3);
+    let reference = m.reference_q();
+    let (joint, each): (Policy, Policy) = (
+        "prune".parse().unwrap(),
+        "prune:bounds=each".parse().unwrap(),
+    );
+    assert!(each.bound_level(p.len(), 14) < joint.bound_level(p.len(), 14));
+    let mut wins = 0;
+    for rep in 0..20 {
+        let order = replication_order(2000, 9, rep);
+        let run = |policy| simulate(policy, &m, &order, 500, rep, StopRule::Fixed).unwrap();
+        let (j, e) = (run(joint), run(each));
+        assert!(
+            e.evaluations < j.evaluations,
+            "{} vs {}",
+            e.evaluations,
+            j.evaluations
+        );
+        wins += usize::from(judge(&e, &reference, 1.0).chosen == Some(0));
     }
     assert!(wins >= 19, "{wins}");
 }
