@@ -85,6 +85,7 @@ impl LoadedShape {
 impl ShapeArgs {
     /// Loads the chosen built-in or file.
     pub fn load(&self) -> Result<LoadedShape> {
+        self.vision.check()?;
         if let Some(path) = &self.image {
             let outline = self.vision.contour(path, self.com)?;
             let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or("image");
@@ -525,12 +526,15 @@ pub fn parse_stop_rule(s: &str) -> Result<StopRule, String> {
 /// A whole number, with a message that says so (and accepts a sign, so that
 /// `-5` gets this message rather than "unexpected argument").
 fn parse_whole(s: &str, what: &str, range: std::ops::RangeInclusive<u64>) -> Result<u64, String> {
-    let bad = || {
-        format!(
-            "{what} must be a whole number in {}..={}, got `{s}`",
-            range.start(),
-            range.end()
-        )
+    let bad = || match *range.end() {
+        u64::MAX => format!(
+            "{what} must be a whole number of {} or more, got `{s}`",
+            range.start()
+        ),
+        end => format!(
+            "{what} must be a whole number in {}..={end}, got `{s}`",
+            range.start()
+        ),
     };
     let value: i128 = s.trim().parse().map_err(|_| bad())?;
     u64::try_from(value)
@@ -547,6 +551,24 @@ pub fn parse_perturbations(s: &str) -> Result<usize, String> {
 /// A count such as |Phi| (its range is checked with the other parameters).
 pub fn parse_count(s: &str) -> Result<usize, String> {
     parse_whole(s, "the count", 0..=u32::MAX as u64).map(|n| n as usize)
+}
+
+/// A count, size, index or duration in whole units (`--queue`, `--grasp`,
+/// `--deadline-ms`): any unsigned 64-bit number, with a range message for `-1`.
+pub fn parse_whole_number(s: &str) -> Result<u64, String> {
+    parse_whole(s, "the value", 0..=u64::MAX)
+}
+
+/// As [`parse_whole_number`], for a `usize` flag.
+pub fn parse_size(s: &str) -> Result<usize, String> {
+    let max = u64::try_from(usize::MAX).unwrap_or(u64::MAX);
+    parse_whole(s, "the value", 0..=max).map(|n| usize::try_from(n).unwrap_or(usize::MAX))
+}
+
+/// As [`parse_whole_number`], for a `u32` flag.
+pub fn parse_small_count(s: &str) -> Result<u32, String> {
+    parse_whole(s, "the value", 0..=u64::from(u32::MAX))
+        .map(|n| u32::try_from(n).unwrap_or(u32::MAX))
 }
 
 /// `--seed`: any unsigned 64-bit number.

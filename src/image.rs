@@ -54,6 +54,30 @@ impl VisionArgs {
         }
     }
 
+    /// Range-checks the contouring flags even without `--image` (a `--image-di -1` that
+    /// would do nothing is still a mistake worth reporting), naming each by its flag.
+    pub fn check(&self) -> Result<()> {
+        use pushgrasp_vision::VisionError;
+        match self.options(None).validate() {
+            Ok(()) => Ok(()),
+            Err(VisionError::InvalidOption {
+                name,
+                value,
+                expected,
+            }) => {
+                let flag = match name {
+                    "input_filter" => "--image-di",
+                    "min_blob_fraction" => "--min-blob",
+                    "scale" => "--scale",
+                    "threshold" => "--threshold",
+                    other => other,
+                };
+                Err(InputError(format!("{flag} must be {expected}, got {value}")).into())
+            }
+            Err(other) => Err(InputError(other.to_string()).into()),
+        }
+    }
+
     /// What the contour stage needs to trace `bytes` the same way.
     pub fn request(&self, bytes: Vec<u8>) -> pushgrasp_events::ImageInput {
         let name = |v: serde_json::Value| v.as_str().unwrap_or_default().to_string();

@@ -57,11 +57,13 @@ enum Command {
     Bench(commands::bench::BenchArgs),
     /// Counterfactual runs of allocation policies over recorded verdicts:
     /// evaluations used, regret against the reference best, summary and plot.
+    #[command(allow_negative_numbers = true)]
     Experiment(commands::experiment::ExperimentArgs),
     /// Verify, re-aggregate or explain a recorded run (`plan --record`).
     #[command(allow_negative_numbers = true)]
     Replay(commands::replay::ReplayArgs),
     /// Finish a recorded run whose aggregator, perturb stage or supervisor died.
+    #[command(allow_negative_numbers = true)]
     Resume(commands::resume::ResumeArgs),
     /// Inspect, print or recover an MCAP log file.
     Log(commands::log::LogArgs),
@@ -69,6 +71,7 @@ enum Command {
     #[command(allow_negative_numbers = true)]
     Contour(image::ContourArgs),
     /// A long-running grasp station: serves plan requests over iceoryx2 and HTTP.
+    #[command(allow_negative_numbers = true)]
     Station(commands::station::StationArgs),
     /// Ask a running station for a plan (same flags and output as `plan`).
     #[command(allow_negative_numbers = true)]

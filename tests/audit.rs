@@ -4,6 +4,9 @@
 //! could be read. Exit 4 stays reserved for code that computes something else.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 
+#[path = "../crates/pipeline/tests/common/tamper.rs"]
+mod tamper;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -304,6 +307,32 @@ fn an_empty_or_absent_stage_log_is_damage_not_a_failure_or_success() {
     let o = pushgrasp(&["replay", run.to_str().unwrap(), "--verify"]);
     assert_eq!(o.status.code(), Some(5), "{}", text(&o));
     assert!(text(&o).contains("worker-0"), "{}", text(&o));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The end-to-end divergence: a run recorded by the binary, one worker's logged verdict
+/// changed in a log that stays undamaged and complete, so that today's code computes
+/// something else from the same inputs. `replay --verify` exits 4 (not 5, not 0) and names
+/// the stage.
+#[test]
+fn a_logged_result_the_code_does_not_compute_makes_verify_exit_4() {
+    let dir = temp_dir("diverged");
+    let run = record(&dir, "audit-diverged");
+    let stage = tamper::tamper_first_worker_result(&run, &dir);
+    let info = pushgrasp(&[
+        "log",
+        "info",
+        run.join(format!("{stage}.mcap")).to_str().unwrap(),
+    ]);
+    assert_eq!(
+        info.status.code(),
+        Some(0),
+        "the tampered log is undamaged: {}",
+        text(&info)
+    );
+    let o = pushgrasp(&["replay", run.to_str().unwrap(), "--verify"]);
+    assert_eq!(o.status.code(), Some(4), "{}", text(&o));
+    assert!(text(&o).contains(&format!("stage {stage}")), "{}", text(&o));
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -1,8 +1,12 @@
 //! Fuzzing of the user's inputs on stable Rust (proptest): shape files and
-//! polygon validation, and image decoding. Each input goes the way `plan`
-//! and `contour --image` take it: parse the shape file, validate, build the
-//! model, plan with a small N; decode the photo and contour it. No input may
-//! panic; every one must end in a result or a typed error.
+//! polygon validation, and image decoding, through the binary itself: each
+//! generated shape file goes through `pushgrasp plan --polygon FILE -n 2
+//! --in-process`, each mutated photo through `pushgrasp contour --image FILE`,
+//! the same code path a user's command takes (argument parsing, loading,
+//! validation, the model, the plan; decoding, contouring). No input may
+//! panic or fail at run time: every one must exit 0 (a result) or 3 (invalid
+//! input, with a message), and within [`CASE_LIMIT`] (a hang guard, not a
+//! timing: the slowest case so far took about 2 s).
 //!
 //! CI runs a short budget. The full run (10^5 polygons, 10^4 images):
 //!
@@ -15,13 +19,16 @@
 //! slowest input's time.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use proptest::prelude::*;
 use proptest::test_runner::{Config, TestRunner};
-use pushgrasp_core::{ObjectModel, PlanParams, Point};
-use pushgrasp_shapes::ShapeFile;
+
+/// The most one input may take before the target fails as hung.
+const CASE_LIMIT: Duration = Duration::from_secs(20);
 
 fn cases(variable: &str, default: u32) -> u32 {
     std::env::var(variable)
@@ -135,38 +142,70 @@ fn shape_text() -> impl Strategy<Value = String> {
     ]
 }
 
-/// What `plan` does with a shape file, with N = 2: every failure is a typed error.
-fn plan_shape_file(text: &str) -> bool {
-    let Ok(file) = ShapeFile::from_json_str(text) else {
-        return false;
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("pushgrasp-fuzz-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// Runs `pushgrasp args`, whose input is the file `input`: whether it was accepted (exit
+/// 0) or refused as invalid input (exit 3, with a message). Any other end (a panic, a
+/// runtime failure, a signal) or a run longer than [`CASE_LIMIT`] fails the target, with
+/// the input kept next to `input` for reproduction.
+fn run_case(args: &[&str], input: &Path) -> bool {
+    let keep = |why: String| -> ! {
+        let kept = input.with_extension(format!(
+            "failed.{}",
+            input.extension().and_then(|e| e.to_str()).unwrap_or("bin")
+        ));
+        let _ = std::fs::copy(input, &kept);
+        panic!("{why}; the input is kept in {}", kept.display());
     };
-    let vertices: Vec<Point> = file
-        .vertices
-        .iter()
-        .map(|&[x, y]| Point::new(x, y))
-        .collect();
-    let com = file.center_of_mass.map(|[x, y]| Point::new(x, y));
-    let params = PlanParams {
-        perturbations: 2,
-        ..PlanParams::default()
+    let err_file = input.with_extension("stderr");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_pushgrasp"))
+        .args(args)
+        .arg(input)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&err_file).unwrap())
+        .spawn()
+        .unwrap();
+    let started = Instant::now();
+    let status = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status;
+        }
+        if started.elapsed() > CASE_LIMIT {
+            let _ = child.kill();
+            let _ = child.wait();
+            keep(format!("{args:?} ran for more than {CASE_LIMIT:?}"));
+        }
+        std::thread::sleep(Duration::from_millis(2));
     };
-    match ObjectModel::build(&vertices, com, params) {
-        Ok(model) => {
-            let report = pushgrasp_core::plan(&model);
-            assert_eq!(report.perturbations, 2);
-            assert!(report.grasps.iter().all(|g| (0.0..=100.0).contains(&g.q)));
-            true
-        }
-        Err(e) => {
-            assert!(!e.to_string().is_empty());
-            false
-        }
+    let stderr = std::fs::read_to_string(&err_file).unwrap_or_default();
+    match status.code() {
+        Some(0) => true,
+        Some(3) if stderr.contains("error: ") && !stderr.contains("panicked") => false,
+        code => keep(format!(
+            "{args:?} exited {code:?} (only 0 or 3 may): {stderr}"
+        )),
     }
 }
 
 #[test]
 fn fuzz_shape_files_and_polygon_validation() {
     let total = cases("PUSHGRASP_FUZZ_POLYGONS", 400);
+    let input = temp_dir("shapes").join("case.json");
+    let plan = [
+        "plan",
+        "--in-process",
+        "-q",
+        "-n",
+        "2",
+        "--threads",
+        "1",
+        "--polygon",
+    ];
     let tally = Mutex::new(Tally::default());
     let mut runner = TestRunner::new(Config {
         cases: total,
@@ -175,8 +214,9 @@ fn fuzz_shape_files_and_polygon_validation() {
     });
     runner
         .run(&shape_text(), |text| {
+            std::fs::write(&input, &text).unwrap();
             let start = Instant::now();
-            let accepted = plan_shape_file(&text);
+            let accepted = run_case(&plan, &input);
             tally.lock().unwrap().record(accepted, start.elapsed());
             Ok(())
         })
@@ -260,11 +300,17 @@ fn mutated_image(seeds: Vec<Vec<u8>>) -> impl Strategy<Value = Vec<u8>> {
 fn fuzz_image_decoding_and_contouring() {
     let total = cases("PUSHGRASP_FUZZ_IMAGES", 150);
     let seeds = seed_images();
-    let options = pushgrasp_vision::ContourOptions::default();
+    let dir = temp_dir("images");
     // The unmutated seeds contour: the mutations start from working inputs.
-    for seed in &seeds {
-        pushgrasp_vision::contour_bytes(seed, &options).unwrap();
+    for (i, seed) in seeds.iter().enumerate() {
+        let file = dir.join(format!("seed-{i}.img"));
+        std::fs::write(&file, seed).unwrap();
+        assert!(
+            run_case(&["contour", "--image"], &file),
+            "seed {i} does not contour"
+        );
     }
+    let input = dir.join("case.img");
     let tally = Mutex::new(Tally::default());
     let mut runner = TestRunner::new(Config {
         cases: total,
@@ -273,17 +319,9 @@ fn fuzz_image_decoding_and_contouring() {
     });
     runner
         .run(&mutated_image(seeds), |bytes| {
+            std::fs::write(&input, &bytes).unwrap();
             let start = Instant::now();
-            let accepted = match pushgrasp_vision::contour_bytes(&bytes, &options) {
-                Ok(outline) => {
-                    assert!(outline.nominal.len() >= 3);
-                    true
-                }
-                Err(e) => {
-                    assert!(!e.to_string().is_empty());
-                    false
-                }
-            };
+            let accepted = run_case(&["contour", "--image"], &input);
             tally.lock().unwrap().record(accepted, start.elapsed());
             Ok(())
         })

@@ -238,6 +238,135 @@ fn other_subcommands_follow_the_same_policy() {
     ]);
 }
 
+/// A copy of the golden run whose aggregate log lost its second half (a damaged run).
+fn damaged_run(dir: &Path) -> PathBuf {
+    let golden = Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/recordings/golden-rectangle"
+    ));
+    let copy = dir.join("damaged-run");
+    std::fs::create_dir_all(&copy).unwrap();
+    for entry in std::fs::read_dir(golden).unwrap() {
+        let entry = entry.unwrap();
+        std::fs::copy(entry.path(), copy.join(entry.file_name())).unwrap();
+    }
+    let aggregate = copy.join("aggregate.mcap");
+    let bytes = std::fs::read(&aggregate).unwrap();
+    std::fs::write(&aggregate, &bytes[..bytes.len() / 2]).unwrap();
+    copy
+}
+
+/// `resume`, `experiment`, `log export`/`recover`, `request` and `station` sort the same
+/// inputs into the same codes as `replay` and `log info` (README "Exit codes"), and a
+/// negative number gets a range message (3), never clap's "unexpected argument" (2) nor
+/// "invalid digit found in string".
+#[test]
+fn resume_experiment_export_request_and_station_follow_the_same_policy() {
+    let dir = temp_dir("codes-more");
+    let missing = dir.join("missing");
+    let no_logs = dir.join("no-logs");
+    std::fs::create_dir_all(&no_logs).unwrap();
+    let random = dir.join("random.mcap");
+    std::fs::write(&random, b"these bytes are not an MCAP file at all").unwrap();
+    let damaged = damaged_run(&dir);
+    let export = dir.join("export.mcap");
+    let golden = concat!(env!("CARGO_MANIFEST_DIR"), "/recordings/golden-rectangle");
+    let station = format!("codes-{}", std::process::id());
+    expect_codes(&[
+        // resume
+        (vec!["resume"], 2),
+        (vec!["resume", path(&missing)], 3),
+        (vec!["resume", path(&no_logs)], 3),
+        // experiment
+        (vec!["experiment", "--bogus"], 2),
+        (vec!["experiment", "--recording", path(&missing)], 3),
+        (vec!["experiment", "--recording", path(&no_logs)], 3),
+        // log export / recover
+        (vec!["log", "export", golden, "--out", path(&export)], 0),
+        (vec!["log", "export", golden], 2),
+        (
+            vec!["log", "export", path(&missing), "--out", path(&export)],
+            3,
+        ),
+        (
+            vec!["log", "export", path(&no_logs), "--out", path(&export)],
+            3,
+        ),
+        (
+            vec!["log", "export", path(&damaged), "--out", path(&export)],
+            5,
+        ),
+        (vec!["log", "recover", path(&missing)], 3),
+        (vec!["log", "recover", path(&random)], 3),
+        (
+            vec![
+                "log",
+                "recover",
+                path(&damaged.join("aggregate.mcap")),
+                "--output",
+                path(&dir.join("recovered.mcap")),
+            ],
+            5,
+        ),
+        // request / station argument errors (no station is started or reached)
+        (vec!["request", "--bogus"], 2),
+        (
+            vec!["request", "--station", &station, "--shape", "no_such_part"],
+            3,
+        ),
+        (vec!["station", "--bogus"], 2),
+        (
+            vec!["station", "--name", &station, "--http", "no-address"],
+            3,
+        ),
+    ]);
+    // The damaged export is still written, as far as it could be read.
+    assert!(export.exists());
+
+    let negative: Vec<Vec<&str>> = vec![
+        vec!["experiment", "--epsilon", "-1"],
+        vec!["experiment", "--part-seeds", "-1"],
+        vec!["experiment", "-n", "-5"],
+        vec![
+            "log",
+            "export",
+            golden,
+            "--out",
+            path(&export),
+            "--scale",
+            "-1",
+        ],
+        vec!["station", "--name", &station, "--stall-limit", "-1"],
+        vec!["station", "--name", &station, "--queue", "-1"],
+        vec!["station", "--name", &station, "--workers", "-2"],
+        vec!["resume", "-1"],
+        vec!["bench", "--timeout", "-1"],
+        vec!["plan", "--in-process", "-q", "-n", "3", "--image-di", "-1"],
+        vec!["plan", "--in-process", "-q", "-n", "3", "--workers", "-1"],
+        vec!["replay", golden, "--aggregate-only", "-n", "-5"],
+        vec![
+            "replay",
+            golden,
+            "--explain",
+            "--grasp",
+            "-1",
+            "--perturbation",
+            "0",
+        ],
+        vec!["request", "--station", &station, "--deadline-ms", "-1"],
+    ];
+    let mut wrong = Vec::new();
+    for args in &negative {
+        let o = pushgrasp(args);
+        let text = stderr(&o);
+        let clap_words = ["unexpected argument", "invalid digit"];
+        if o.status.code() != Some(3) || clap_words.iter().any(|w| text.contains(w)) {
+            wrong.push(format!("{args:?}: {:?}: {}", o.status.code(), text.trim()));
+        }
+    }
+    assert!(wrong.is_empty(), "{}", wrong.join("\n"));
+}
+
 #[test]
 fn help_puts_each_option_group_under_its_own_heading() {
     for command in ["plan", "eval", "sweep", "convergence"] {

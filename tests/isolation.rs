@@ -11,7 +11,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
-use common::{Running, files_starting_with, pids_with_env, prefix_env, supervisor_env};
+use common::{
+    Frozen, Running, files_starting_with, pids_with_env, prefix_env, stage_pids, supervisor_env,
+};
 
 use pushgrasp_events::{Event, encode};
 use pushgrasp_ipc::{IpcConfig, Prefix};
@@ -47,6 +49,9 @@ const LONG_RUN: [&str; 9] = [
     "--workers",
     "2",
 ];
+
+/// A run of a few perturbations, for tests about its start.
+const SHORT_RUN: [&str; 6] = ["plan", "--shape", "plug", "-n", "50", "-q"];
 
 /// The plan document without its timings and identity, as comparable text.
 fn result_of(stdout: &[u8]) -> String {
@@ -331,16 +336,7 @@ fn a_planted_global_management_segment_is_refused_at_once() {
         std::fs::write(&path, contents).unwrap();
         let foreign = root
             && nix::unistd::chown(&path, Some(nix::unistd::Uid::from_raw(65534)), None).is_ok();
-        let run = start(&[
-            "plan",
-            "--shape",
-            "plug",
-            "-n",
-            "50",
-            "-q",
-            "--ipc-prefix",
-            &id,
-        ]);
+        let run = start(&[&SHORT_RUN[..], &["--ipc-prefix", &id]].concat());
         let (status, _, stderr) = run.finish(Duration::from_secs(20));
         if foreign {
             assert_eq!(status.code(), Some(1), "{case}: {stderr}");
@@ -358,4 +354,44 @@ fn a_planted_global_management_segment_is_refused_at_once() {
         }
         assert!(leftovers_of_prefix_id(&id).is_empty());
     }
+}
+
+/// A start-up that never completes does not hold `plan` past a SIGTERM: with the perturb
+/// and contour stages stopped (SIGSTOP) as soon as they exist, no perturbation can ever be
+/// evaluated, and SIGTERM ends the run with 143, its stages and files gone, well before the
+/// supervisor's own start-up limit (30 s) would have given up. The 20 s bound only catches
+/// a hang.
+#[test]
+fn sigterm_during_a_start_up_that_never_completes_ends_plan_with_143() {
+    let id = unique("startup-term");
+    let var = prefix_env(&id);
+    let mut run = start(&[&SHORT_RUN[..], &["--workers", "1", "--ipc-prefix", &id]].concat());
+    let started = Instant::now();
+    let mut frozen = Vec::new();
+    for stage in ["stage perturb", "stage contour"] {
+        let pid = loop {
+            if let Some(&pid) = stage_pids(&var, stage).first() {
+                break pid;
+            }
+            assert!(run.is_live(), "the run ended before its {stage} existed");
+            assert!(started.elapsed() < Duration::from_secs(30), "no {stage}");
+            std::thread::sleep(Duration::from_millis(1));
+        };
+        frozen.push(Frozen::stop(vec![pid]));
+    }
+    assert!(
+        run.is_live(),
+        "the run ended while its stages were being stopped"
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    assert!(
+        run.is_live(),
+        "a run without its perturb stage cannot finish"
+    );
+    common::signal(run.child.id() as i32, nix::sys::signal::Signal::SIGTERM);
+    let (status, _, stderr) = run.finish(Duration::from_secs(20));
+    assert_eq!(status.code(), Some(143), "{stderr}");
+    drop(frozen);
+    common::wait_until_gone(&var, &format!("pg_{id}_"), Duration::from_secs(10));
+    assert!(leftovers_of_prefix_id(&id).is_empty());
 }

@@ -157,7 +157,13 @@ fn a_run_whose_aggregator_perturb_stage_or_supervisor_died_resumes_to_the_same_r
 fn resume_refuses_a_directory_without_a_run() {
     let dir = temp_dir("empty");
     let o = pushgrasp(&["resume", dir.to_str().unwrap()]);
-    assert_ne!(o.status.code(), Some(0));
+    // A directory without stage logs is invalid input (3), as for `replay --verify`.
+    assert_eq!(
+        o.status.code(),
+        Some(3),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

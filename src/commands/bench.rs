@@ -158,6 +158,7 @@ struct Summary {
 }
 
 pub fn run(args: &BenchArgs) -> Result<()> {
+    crate::args::positive_seconds("--timeout", args.timeout)?;
     if args.pipeline {
         return run_pipeline(args);
     }

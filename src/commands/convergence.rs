@@ -14,7 +14,7 @@ pub struct ConvergenceArgs {
     pub planner: PlannerArgs,
 
     /// Worker threads (0: one per core).
-    #[arg(help_heading = "Run", long, default_value_t = 0)]
+    #[arg(help_heading = "Run", long, default_value_t = 0, value_parser = crate::args::parse_size)]
     pub threads: usize,
 
     /// Print JSON instead of CSV.

@@ -22,12 +22,12 @@ pub struct EvalArgs {
     pub direction: Option<Point>,
 
     /// Use candidate grasp INDEX of `pushgrasp plan` with the same parameters.
-    #[arg(help_heading = "Evaluation", long, value_name = "INDEX")]
+    #[arg(help_heading = "Evaluation", long, value_name = "INDEX", value_parser = crate::args::parse_size)]
     pub grasp: Option<usize>,
 
     /// Evaluate on perturbation K of the run (same --seed and sigmas) instead
     /// of the nominal shape.
-    #[arg(help_heading = "Evaluation", long, value_name = "K")]
+    #[arg(help_heading = "Evaluation", long, value_name = "K", value_parser = crate::args::parse_whole_number)]
     pub perturbation: Option<u64>,
 
     #[command(flatten)]

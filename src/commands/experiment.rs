@@ -29,12 +29,13 @@ pub struct ExperimentArgs {
         long,
         value_delimiter = ',',
         default_value = "1,2,3,4,5",
-        value_name = "SEEDS"
+        value_name = "SEEDS",
+        value_parser = crate::args::parse_seed
     )]
     pub part_seeds: Vec<u64>,
 
     /// Perturbations recorded per part and seed; the reference best is taken over all of them.
-    #[arg(long, default_value_t = 2000, value_name = "N")]
+    #[arg(long, default_value_t = 2000, value_name = "N", value_parser = crate::args::parse_size)]
     pub reference: usize,
 
     /// Judge against a held-out reference: record twice `--reference`
@@ -57,11 +58,11 @@ pub struct ExperimentArgs {
 
     /// Replications per recording: replication 0 uses the recorded order, the
     /// others a shuffle of the recorded perturbations keyed by --seed.
-    #[arg(long, default_value_t = 20, value_name = "R")]
+    #[arg(long, default_value_t = 20, value_name = "R", value_parser = crate::args::parse_whole_number)]
     pub replications: u64,
 
     /// N of each counterfactual run; `fixed` evaluates every grasp on all N.
-    #[arg(short = 'n', long, default_value_t = 500, value_name = "N")]
+    #[arg(short = 'n', long, default_value_t = 500, value_name = "N", value_parser = crate::args::parse_whole_number)]
     pub perturbations: u64,
 
     /// A choice within this many Q points of the reference best counts as good.
@@ -89,7 +90,7 @@ pub struct ExperimentArgs {
     pub svg: Option<PathBuf>,
 
     /// Worker threads (0: one per core).
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, value_parser = crate::args::parse_size)]
     pub threads: usize,
 }
 
@@ -225,6 +226,7 @@ fn load_recording(dir: &std::path::Path) -> Result<Dataset> {
         )));
     }
     let run = pushgrasp_pipeline::replay::load_run(dir)
+        .map_err(crate::exit::run_dir_error)
         .with_context(|| format!("reading {}", dir.display()))?;
     let event = run.object_model().ok_or_else(|| {
         Damaged(format!(

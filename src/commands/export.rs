@@ -11,7 +11,7 @@ use pushgrasp_events::Event;
 use pushgrasp_log::{JsonLogWriter, RunLog};
 use serde_json::json;
 
-use crate::exit::InputError;
+use crate::exit::{Damaged, InputError};
 
 /// Perturbations drawn in the exported scene.
 const SCENE_PERTURBATIONS: u64 = 30;
@@ -27,6 +27,9 @@ pub struct ExportSummary {
     pub units: String,
     pub metres_per_unit: f64,
     pub warnings: Vec<String>,
+    /// The stage logs that are damaged, unfinished or unreadable (exported in part or
+    /// left out): the export is written all the same, and the command exits 5.
+    pub damaged: Vec<String>,
 }
 
 /// The metres per polygon unit of the run's part: from its units (`mm`
@@ -81,7 +84,20 @@ struct Gathered {
 
 pub fn export(run_dir: &Path, out: &Path, mm_per_px: Option<f64>) -> Result<ExportSummary> {
     let run = pushgrasp_log::read_run(run_dir)
+        .map_err(crate::exit::log_error)
         .with_context(|| format!("reading run directory {}", run_dir.display()))?;
+    if run.files.is_empty() && !run.unreadable.is_empty() {
+        let names: Vec<String> = run
+            .unreadable
+            .iter()
+            .map(|(file, error)| format!("{} ({error})", file.file_name))
+            .collect();
+        bail!(Damaged(format!(
+            "{}: no stage log is readable: {}",
+            run_dir.display(),
+            names.join(", ")
+        )));
+    }
     if run.files.is_empty() {
         bail!(InputError(format!(
             "{} holds no readable stage logs (<stage>[-<instance>].mcap)",
@@ -89,18 +105,21 @@ pub fn export(run_dir: &Path, out: &Path, mm_per_px: Option<f64>) -> Result<Expo
         )));
     }
     let mut warnings = Vec::new();
+    let mut damaged = Vec::new();
     for (file, error) in &run.unreadable {
         warnings.push(format!(
             "{} is not readable and is left out: {error}",
             file.file_name
         ));
+        damaged.push(format!("{} (unreadable: {error})", file.file_name));
     }
     for f in &run.files {
-        if !f.log.is_complete() {
+        if let Some(recovery) = f.log.status.recovery() {
             warnings.push(format!(
                 "{} is not a finished log; exporting what could be read",
                 f.file.file_name
             ));
+            damaged.push(format!("{} ({})", f.file.file_name, recovery.describe()));
         }
     }
     let mut writer =
@@ -143,6 +162,7 @@ pub fn export(run_dir: &Path, out: &Path, mm_per_px: Option<f64>) -> Result<Expo
         units,
         metres_per_unit,
         warnings,
+        damaged,
     })
 }
 

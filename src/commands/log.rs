@@ -68,7 +68,9 @@ pub enum LogCommand {
     /// `/scene`, a foxglove.SceneUpdate in metres at the part's true size;
     /// `/plot/q_star`, `/plot/gstar` (per perturbation) and `/plot/progress`
     /// for the Plot panel; `/result/grasps`, every candidate's Q at the end.
-    /// The run's own logs are not changed.
+    /// The run's own logs are not changed. Exits 5 when a stage log is damaged,
+    /// unfinished or unreadable (after writing what could be read).
+    #[command(allow_negative_numbers = true)]
     Export {
         /// The run directory (`runs/<run-id>`).
         run_dir: PathBuf,
@@ -161,6 +163,13 @@ pub fn run(args: &LogArgs) -> Result<()> {
                         String::new()
                     }
                 );
+            }
+            if !summary.damaged.is_empty() {
+                bail!(Damaged(format!(
+                    "{}: damaged or incomplete stage logs, exported as far as readable: {}",
+                    run_dir.display(),
+                    summary.damaged.join(", ")
+                )));
             }
         }
         LogCommand::Recover { file, output, json } => {

@@ -33,7 +33,8 @@ pub struct PlanArgs {
         alias = "threads",
         default_value_t = 0,
         value_name = "M",
-        help_heading = "Run"
+        help_heading = "Run",
+        value_parser = crate::args::parse_size
     )]
     pub workers: usize,
 
@@ -68,7 +69,7 @@ pub struct PlanArgs {
     pub quiet: bool,
 
     /// Number of grasps in the ranked table.
-    #[arg(long, default_value_t = 10, help_heading = "Output")]
+    #[arg(long, default_value_t = 10, help_heading = "Output", value_parser = crate::args::parse_size)]
     pub top: usize,
 
     #[command(flatten)]

@@ -46,15 +46,15 @@ pub struct ReplayArgs {
     pub policy: Option<pushgrasp_core::allocation::Policy>,
 
     /// With --aggregate-only: the number of perturbations to fold instead of the run's N.
-    #[arg(short = 'n', long, value_name = "N")]
+    #[arg(short = 'n', long, value_name = "N", value_parser = crate::args::parse_perturbations)]
     pub perturbations: Option<usize>,
 
     /// With --explain: the candidate grasp index.
-    #[arg(long, value_name = "I")]
+    #[arg(long, value_name = "I", value_parser = crate::args::parse_size)]
     pub grasp: Option<usize>,
 
     /// With --explain: the perturbation index k.
-    #[arg(long, value_name = "K")]
+    #[arg(long, value_name = "K", value_parser = crate::args::parse_whole_number)]
     pub perturbation: Option<u64>,
 
     /// Print JSON.

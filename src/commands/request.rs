@@ -40,7 +40,7 @@ pub struct RequestArgs {
     pub request_id: Option<String>,
 
     /// Ask the station to answer within this many milliseconds (best result so far).
-    #[arg(long, value_name = "MS", help_heading = "Station")]
+    #[arg(long, value_name = "MS", help_heading = "Station", value_parser = crate::args::parse_whole_number)]
     pub deadline_ms: Option<u64>,
 
     /// Cancel the request with this id instead of sending a plan request.
@@ -61,7 +61,7 @@ pub struct RequestArgs {
     pub json: bool,
 
     /// Number of grasps in the ranked table.
-    #[arg(long, default_value_t = 10, help_heading = "Output")]
+    #[arg(long, default_value_t = 10, help_heading = "Output", value_parser = crate::args::parse_size)]
     pub top: usize,
 }
 
@@ -177,9 +177,9 @@ impl Transport {
     }
 }
 
-pub fn run(args: &RequestArgs) -> Result<()> {
-    let timeout = positive_seconds("--timeout", args.timeout)?;
-    let transport = match &args.url {
+/// The station the flags name, over HTTP or iceoryx2.
+fn connect(args: &RequestArgs) -> Result<Transport> {
+    Ok(match &args.url {
         Some(url) => Transport::Http(url.clone()),
         None => {
             let name = args.station.as_deref().unwrap_or(DEFAULT_STATION);
@@ -189,27 +189,38 @@ pub fn run(args: &RequestArgs) -> Result<()> {
                     .context("connecting to the station")?,
             )
         }
-    };
-    if let Some(request_id) = &args.cancel {
-        let answer = transport.call(
-            &StationRequest::Cancel {
-                request_id: request_id.clone(),
-            },
-            timeout,
-        )?;
-        return match answer {
-            StationResponse::Cancelled { found: true, .. } => {
-                println!("cancelled {request_id}");
-                Ok(())
-            }
-            StationResponse::Cancelled { found: false, .. } => Err(InputError(format!(
-                "no queued or running request has the id `{request_id}`"
-            ))
-            .into()),
-            other => bail!("unexpected answer to a cancel: {other:?}"),
-        };
+    })
+}
+
+/// `--cancel ID`.
+fn cancel(transport: &Transport, request_id: &str, timeout: Duration) -> Result<()> {
+    let answer = transport.call(
+        &StationRequest::Cancel {
+            request_id: request_id.to_string(),
+        },
+        timeout,
+    )?;
+    match answer {
+        StationResponse::Cancelled { found: true, .. } => {
+            println!("cancelled {request_id}");
+            Ok(())
+        }
+        StationResponse::Cancelled { found: false, .. } => Err(InputError(format!(
+            "no queued or running request has the id `{request_id}`"
+        ))
+        .into()),
+        other => bail!("unexpected answer to a cancel: {other:?}"),
     }
+}
+
+pub fn run(args: &RequestArgs) -> Result<()> {
+    let timeout = positive_seconds("--timeout", args.timeout)?;
+    if let Some(request_id) = &args.cancel {
+        return cancel(&connect(args)?, request_id, timeout);
+    }
+    // The input first: a bad shape is invalid input (3) whether or not a station runs.
     let call = plan_call(args)?;
+    let transport = connect(args)?;
     match transport.call(&StationRequest::Plan(Box::new(call)), timeout)? {
         StationResponse::Planned {
             result,

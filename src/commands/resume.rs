@@ -29,6 +29,7 @@ pub fn run(args: &ResumeArgs) -> Result<()> {
         )));
     }
     let run = replay::load_run(&args.run_dir)
+        .map_err(crate::exit::run_dir_error)
         .with_context(|| format!("reading {}", args.run_dir.display()))?;
     let resumed = match resume(&run) {
         Ok(r) => r,

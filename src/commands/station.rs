@@ -37,7 +37,7 @@ pub struct StationArgs {
 
     /// Evaluation workers: worker processes of the warm backend, threads per request of
     /// the in-process one (0: one per core; at most 64).
-    #[arg(long, default_value_t = 0, value_name = "M")]
+    #[arg(long, default_value_t = 0, value_name = "M", value_parser = crate::args::parse_size)]
     pub workers: usize,
 
     /// What runs the requests: `warm` (stage processes started once and kept up, restarted
@@ -51,7 +51,7 @@ pub struct StationArgs {
     pub record: Option<Option<PathBuf>>,
 
     /// Keep only the last N recorded run directories of this station.
-    #[arg(long, value_name = "N", requires = "record")]
+    #[arg(long, value_name = "N", requires = "record", value_parser = crate::args::parse_size)]
     pub retain: Option<usize>,
 
     /// Also serve HTTP/JSON on this address (e.g. 127.0.0.1:8080; port 0: any free port).
@@ -59,16 +59,16 @@ pub struct StationArgs {
     pub http: Option<SocketAddr>,
 
     /// Requests that may wait; more get a "busy" answer at once.
-    #[arg(long, default_value_t = 64, value_name = "N")]
+    #[arg(long, default_value_t = 64, value_name = "N", value_parser = crate::args::parse_size)]
     pub queue: usize,
 
     /// Answers kept for repeated parts (same part, parameters and seed); 0: no cache.
-    #[arg(long, default_value_t = 256, value_name = "N")]
+    #[arg(long, default_value_t = 256, value_name = "N", value_parser = crate::args::parse_size)]
     pub cache: usize,
 
     /// Warm backend: stage-process restarts allowed in any minute; beyond that the station
     /// stops serving and reports why (`/healthz` 503, `station status`).
-    #[arg(long, default_value_t = 20, value_name = "N")]
+    #[arg(long, default_value_t = 20, value_name = "N", value_parser = crate::args::parse_small_count)]
     pub restart_limit: u32,
 
     /// Seconds a worker may hold a lease before it is given to another worker.

@@ -48,7 +48,7 @@ pub struct SweepArgs {
 
     /// Worker threads (0: one per core). Settings run side by side, each on
     /// one thread, so a row's time is its single-thread time.
-    #[arg(help_heading = "Run", long, default_value_t = 0)]
+    #[arg(help_heading = "Run", long, default_value_t = 0, value_parser = crate::args::parse_size)]
     pub threads: usize,
 
     /// Print JSON instead of the table.

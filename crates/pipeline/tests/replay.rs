@@ -2,18 +2,18 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 
 mod common;
+#[path = "common/tamper.rs"]
+mod tamper;
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use common::*;
 use pushgrasp_core::{PlanParams, StopRule, plan};
-use pushgrasp_events::{Event, decode, encode};
-use pushgrasp_log::{LogWriter, MessageEncoding};
 use pushgrasp_pipeline::replay::{
     Outcome, StageStatus, aggregate_only, explain_logged, load_run, verify,
 };
 use pushgrasp_pipeline::run_in_process;
+use tamper::tamper_first_worker_result;
 
 fn recorded_run(dir: &Path, run_id: &str, params: &PlanParams) -> PathBuf {
     let req = request("tabbed_bracket", params.clone());
@@ -100,59 +100,11 @@ fn a_recorded_run_verifies_and_every_message_matches_its_schema() {
     assert!(validated > 100, "{validated}");
 }
 
-/// Rewrites `file` into `out` with the verdict of grasp 3 in its first evaluation result
-/// changed; whether the file held an evaluation result to change.
-fn tamper(file: &Path, out: &Path) -> bool {
-    let log = pushgrasp_log::read(file).unwrap();
-    let mut w =
-        LogWriter::create_at(out, "worker", log.run_info().unwrap(), Default::default()).unwrap();
-    let mut channels = BTreeMap::new();
-    let mut tampered = false;
-    for m in &log.messages {
-        let ch = *channels.entry(m.channel_id).or_insert_with(|| {
-            let c = log.channel(m.channel_id).unwrap();
-            let s = log.schema(c.schema_id).unwrap();
-            let sid = w.add_schema(&s.name, &s.data).unwrap();
-            let stream = c.topic.trim_start_matches("/worker/").to_string();
-            let enc = if c.message_encoding == "json" {
-                MessageEncoding::Json
-            } else {
-                MessageEncoding::Cbor
-            };
-            w.add_channel(&stream, sid, enc, &BTreeMap::new()).unwrap()
-        });
-        let mut data = m.data.clone();
-        if !tampered
-            && let Ok(msg) = decode(&data)
-            && let Event::EvalResult(mut r) = msg.event
-        {
-            r.verdicts[3] = if r.verdicts[3] == 0 { 7 } else { 0 };
-            data = encode(&msg.header, &Event::EvalResult(r));
-            tampered = true;
-        }
-        w.write(ch, &data).unwrap();
-    }
-    w.finish().unwrap();
-    tampered
-}
-
 #[test]
 fn a_changed_result_is_reported_as_the_first_divergence() {
     let tmp = tempfile::tempdir().unwrap();
     let run = recorded_run(tmp.path(), "verify-bad", &params());
-    // Which worker evaluated what depends on timing: the first one whose log holds a
-    // result is tampered with.
-    let moved = tmp.path().join("original.mcap");
-    let tampered = ["worker-0", "worker-1"].into_iter().find(|label| {
-        let worker = run.join(format!("{label}.mcap"));
-        std::fs::rename(&worker, &moved).unwrap();
-        let changed = tamper(&moved, &worker);
-        if !changed {
-            std::fs::rename(&moved, &worker).unwrap();
-        }
-        changed
-    });
-    let tampered = tampered.expect("no worker log holds an evaluation result");
+    let tampered = tamper_first_worker_result(&run, tmp.path());
     let report = verify(&load_run(&run).unwrap()).unwrap();
     assert!(!report.is_consistent());
     let d = report.first_divergence().unwrap();
