@@ -7,11 +7,13 @@ use pushgrasp_events::{Event, Message, decode};
 use crate::machine::{Outbox, StageError, StageMachine};
 use crate::record::{Direction, Recorder};
 
-/// An encoded outgoing message.
+/// An outgoing message with its encoding.
 #[derive(Debug, Clone)]
 pub struct Outgoing {
     pub header: pushgrasp_events::Header,
     pub event: Event,
+    /// The encoded message; empty from a host made [`StageHost::in_process`]
+    /// that does not record (nothing would read the bytes).
     pub bytes: Vec<u8>,
 }
 
@@ -32,6 +34,9 @@ pub struct StageHost<M> {
     outbox: Outbox,
     recorder: Option<Recorder>,
     rejected: u64,
+    /// Whether what this host sends crosses a transport, which needs the bytes
+    /// even when nothing is recorded.
+    wire: bool,
 }
 
 impl<M: StageMachine> StageHost<M> {
@@ -47,7 +52,16 @@ impl<M: StageMachine> StageHost<M> {
             outbox: Outbox::new(run_id, stage, instance),
             recorder,
             rejected: 0,
+            wire: true,
         }
+    }
+
+    /// This host's messages stay in the process (the in-process runner hands
+    /// on the decoded message): they are encoded only when a recorder logs
+    /// them. Encoding was a fifth of an unrecorded in-process adaptive run.
+    pub fn in_process(mut self) -> StageHost<M> {
+        self.wire = false;
+        self
     }
 
     pub fn machine(&self) -> &M {
@@ -102,6 +116,15 @@ impl<M: StageMachine> StageHost<M> {
         message: &Message,
         bytes: &[u8],
     ) -> Result<Vec<Outgoing>, HostError> {
+        // From an in-process sender that does not record (no message encodes
+        // to nothing): the encoding is a function of the message, made here.
+        let encoded;
+        let bytes = if bytes.is_empty() && self.recorder.is_some() {
+            encoded = pushgrasp_events::encode(&message.header, &message.event);
+            &encoded[..]
+        } else {
+            bytes
+        };
         if !self.admit(message, bytes)? {
             return Ok(Vec::new());
         }
@@ -132,7 +155,11 @@ impl<M: StageMachine> StageHost<M> {
     pub fn send(&mut self, events: Vec<Event>) -> Result<Vec<Outgoing>, HostError> {
         let mut outgoing = Vec::with_capacity(events.len());
         for event in events {
-            let (Message { header, event }, bytes) = self.outbox.message(event);
+            let (Message { header, event }, bytes) = if self.wire || self.recorder.is_some() {
+                self.outbox.message(event)
+            } else {
+                (self.outbox.stamp(event), Vec::new())
+            };
             if let Some(r) = &mut self.recorder {
                 r.log(Direction::Out, event.schema(), &bytes)?;
             }

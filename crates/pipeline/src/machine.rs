@@ -73,9 +73,15 @@ impl Outbox {
 
     /// Stamps `event` and encodes it: the message and its bytes.
     pub fn message(&mut self, event: Event) -> (Message, Vec<u8>) {
+        let message = self.stamp(event);
+        let bytes = encode(&message.header, &message.event);
+        (message, bytes)
+    }
+
+    /// Stamps `event` without encoding it.
+    pub fn stamp(&mut self, event: Event) -> Message {
         let header = self.header_for(&event);
-        let bytes = encode(&header, &event);
-        (Message { header, event }, bytes)
+        Message { header, event }
     }
 
     pub fn run_id(&self) -> &str {

@@ -318,7 +318,8 @@ pub fn run_in_process(
             stage,
             instance.unwrap_or(0),
             recorder(config, stage, instance)?,
-        ))
+        )
+        .in_process())
     };
     let mut plan = host(Stage::Plan, None)?;
     let mut contour = host(Stage::Contour, None)?;

@@ -308,3 +308,32 @@ fn a_repeated_evaluation_result_is_folded_once() {
     assert_eq!(a[0], b[0]);
     assert_eq!(b[0].report, pushgrasp_core::plan(&core));
 }
+
+/// A host whose messages stay in the process encodes them only for a
+/// recorder; one that feeds a transport always does.
+#[test]
+fn an_in_process_host_that_does_not_record_sends_no_bytes() {
+    use pushgrasp_pipeline::StageHost;
+    let model = Event::ObjectModel(model_event().1);
+    let worker = |host: StageHost<WorkerStage>| {
+        let mut host = host;
+        let (message, bytes) = Sender::new(Stage::Contour).0.message(model.clone());
+        host.deliver_message(&message, &bytes).unwrap()
+    };
+    let wire = worker(StageHost::new(
+        WorkerStage::new(0),
+        "machines-test",
+        0,
+        None,
+    ));
+    let local = worker(StageHost::new(WorkerStage::new(0), "machines-test", 0, None).in_process());
+    assert_eq!(wire.len(), 1, "the worker asks for work: {wire:?}");
+    assert_eq!(local.len(), 1);
+    assert!(matches!(local[0].event, Event::WorkRequest(_)));
+    assert_eq!(local[0].header, wire[0].header);
+    assert!(local[0].bytes.is_empty());
+    assert_eq!(
+        pushgrasp_events::decode(&wire[0].bytes).unwrap().event,
+        local[0].event
+    );
+}
