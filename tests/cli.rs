@@ -185,7 +185,7 @@ fn eval_explains_every_step_of_a_successful_grasp() {
     let file = dir.join("plate.json");
     std::fs::write(
         &file,
-        r#"{"name": "plate", "vertices": [[0,0],[200,0],[200,100],[0,100]]}"#,
+        r#"{"name": "plate", "units": "mm", "vertices": [[0,0],[200,0],[200,100],[0,100]]}"#,
     )
     .unwrap();
     let o = pushgrasp(&[
@@ -212,6 +212,27 @@ fn eval_explains_every_step_of_a_successful_grasp() {
     ] {
         assert!(text.contains(needle), "missing `{needle}` in\n{text}");
     }
+    // Every length is in the part's unit (the file says mm).
+    for needle in [
+        "gripper width ",
+        "d = ",
+        "g = ",
+        "r = ",
+        "b1 = ",
+        "b2 = ",
+        "opening ",
+    ] {
+        let at = text.find(needle).unwrap_or_else(|| panic!("no `{needle}`"));
+        let rest = &text[at + needle.len()..];
+        let number_end = rest
+            .find(|c: char| !(c.is_ascii_digit() || matches!(c, '.' | '-' | '+')))
+            .unwrap_or(rest.len());
+        assert!(
+            rest[number_end..].starts_with(" mm"),
+            "`{needle}` without mm in\n{text}"
+        );
+    }
+    assert!(!text.contains(" px"), "{text}");
     let e = json(&pushgrasp(&[
         "eval",
         "--polygon",

@@ -90,18 +90,23 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     if args.json {
         println!("{}", serde_json::to_string_pretty(&explanation)?);
     } else {
-        print!("{}", render(&explanation));
+        print!("{}", render(&explanation, &shape.file.units));
     }
     Ok(())
 }
 
-/// The explanation as readable steps.
-pub fn render(e: &Explanation) -> String {
+/// The explanation as readable steps, every length followed by `units`
+/// (the part's length unit; `units` when it has none).
+pub fn render(e: &Explanation, units: &str) -> String {
     use std::fmt::Write as _;
+    let unit = match units.trim() {
+        "" => "units",
+        u => u,
+    };
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "approach: through ({:.3}, {:.3}) along ({:.4}, {:.4}); gripper width {:.3}; mu {}",
+        "approach: through ({:.3}, {:.3}) {unit} along ({:.4}, {:.4}); gripper width {:.3} {unit}; mu {}",
         e.approach_origin.x,
         e.approach_origin.y,
         e.approach_direction.x,
@@ -111,7 +116,7 @@ pub fn render(e: &Explanation) -> String {
     );
     let _ = writeln!(
         out,
-        "shape: {:?}; centre of mass ({:.3}, {:.3})",
+        "shape: {:?}; centre of mass ({:.3}, {:.3}) {unit}",
         e.shape, e.center_of_mass.x, e.center_of_mass.y
     );
     match &e.first_contact {
@@ -126,7 +131,7 @@ pub fn render(e: &Explanation) -> String {
             };
             let _ = writeln!(
                 out,
-                "1. first contact of jaw 1: {kind} at ({:.3}, {:.3}), jaw offset {:+.3}",
+                "1. first contact of jaw 1: {kind} at ({:.3}, {:.3}) {unit}, jaw offset {:+.3} {unit}",
                 c.point.x, c.point.y, c.jaw_offset
             );
         }
@@ -139,17 +144,17 @@ pub fn render(e: &Explanation) -> String {
     if let Some(p) = &e.push {
         let _ = writeln!(
             out,
-            "2. zero-slip push aligns edge {} (length {:.3}): contact angle phi = {:+.3} deg",
+            "2. zero-slip push aligns edge {} (length {:.3} {unit}): contact angle phi = {:+.3} deg",
             p.aligned_edge, p.edge_length, p.contact_angle_deg
         );
         let _ = writeln!(
             out,
-            "   d = {:.3}, g = {:.3}, r = {:.3}, b1 = {:.3}, b2 = {:.3}, g + r tan(phi) = {:.3}",
+            "   d = {:.3} {unit}, g = {:.3} {unit}, r = {:.3} {unit}, b1 = {:.3} {unit}, b2 = {:.3} {unit}, g + r tan(phi) = {:.3} {unit}",
             p.d, p.g, p.r, p.b1, p.b2, p.rotation_bound
         );
         let _ = writeln!(
             out,
-            "   final jaw span [{:.3}, {:.3}], contact section S1 = [{:.3}, {:.3}]",
+            "   final jaw span [{:.3}, {:.3}] {unit}, contact section S1 = [{:.3}, {:.3}] {unit}",
             p.jaw_span.0, p.jaw_span.1, p.contact_section.0, p.contact_section.1
         );
         for c in &p.conditions {
@@ -159,23 +164,23 @@ pub fn render(e: &Explanation) -> String {
                 c.id,
                 c.name,
                 if c.passed { "pass" } else { "FAIL" },
-                c.detail
+                c.detail.describe(unit)
             );
         }
     }
     if let Some(c) = &e.closure {
-        let _ = writeln!(out, "3. jaw 2 closes at opening {:.3}:", c.opening);
+        let _ = writeln!(out, "3. jaw 2 closes at opening {:.3} {unit}:", c.opening);
         for (check, point) in c.checks.iter().zip(&c.contact_points) {
             let what = match check.feature {
                 JawTwoFeature::Vertex { vertex, .. } => format!("vertex {vertex}"),
                 JawTwoFeature::JawEnd { edge, .. } => format!("jaw end on edge {edge}"),
                 JawTwoFeature::Flush { edge, lo, hi } => {
-                    format!("edge {edge} flush over [{lo:.3}, {hi:.3}]")
+                    format!("edge {edge} flush over [{lo:.3}, {hi:.3}] {unit}")
                 }
             };
             let _ = writeln!(
                 out,
-                "   condition {}: {what} at ({:.3}, {:.3}): friction cone {} (angle {:.2} deg), opposite S1 {} -> {}",
+                "   condition {}: {what} at ({:.3}, {:.3}) {unit}: friction cone {} (angle {:.2} deg), opposite S1 {} -> {}",
                 check.condition,
                 point.x,
                 point.y,

@@ -245,11 +245,12 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         ReplayError::Damaged(m) => anyhow::Error::new(Damaged(m)),
         e => input_error(e.to_string()),
     })?;
+    let units = run.object_model().map_or("", |m| m.units.as_str());
     args.pictures.write_explanation(
         &logged.part,
         &logged.explanation,
         &format!("grasp {grasp} on perturbation {k}"),
-        run.object_model().map_or("", |m| m.units.as_str()),
+        units,
     )?;
     if args.json {
         println!(
@@ -257,7 +258,10 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
             serde_json::json!({ "logged_verdict": logged.logged_verdict, "explanation": logged.explanation })
         );
     } else {
-        print!("{}", crate::commands::eval::render(&logged.explanation));
+        print!(
+            "{}",
+            crate::commands::eval::render(&logged.explanation, units)
+        );
         match logged.logged_verdict {
             Some(v) if v == logged.explanation.outcome.verdict => {
                 println!("the recording logged the same verdict")

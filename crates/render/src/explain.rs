@@ -282,7 +282,7 @@ pub fn explanation_svg(
                 ("stroke-width", sw(0.0025).into()),
             ],
             &format!(
-                "inverse friction cone from the centre of mass: b1 = {:.2}, b2 = {:.2}",
+                "inverse friction cone from the centre of mass: b1 = {:.2} {unit}, b2 = {:.2} {unit}",
                 p.b1, p.b2
             ),
         );
@@ -319,7 +319,7 @@ pub fn explanation_svg(
                 ("stroke-linecap", "butt".into()),
             ],
             &format!(
-                "contact section S1 = [{:.2}, {:.2}]",
+                "contact section S1 = [{:.2}, {:.2}] {unit}",
                 p.contact_section.0, p.contact_section.1
             ),
         );
@@ -752,13 +752,13 @@ fn detail_lines(e: &Explanation, unit: &str) -> Vec<DetailLine> {
     }));
     if let Some(p) = &e.push {
         out.push(plain(format!(
-            "2. push: aligned edge {} (length {:.2} {unit}), contact angle {:+.2} deg; d = {:.2}, g = {:.2}, r = {:.2} {unit}",
+            "2. push: aligned edge {} (length {:.2} {unit}), contact angle {:+.2} deg; d = {:.2} {unit}, g = {:.2} {unit}, r = {:.2} {unit}",
             p.aligned_edge, p.edge_length, p.contact_angle_deg, p.d, p.g, p.r
         )));
         out.push(DetailLine {
             indent: 1,
             ..plain(format!(
-            "b1 = {:.2}, b2 = {:.2}, g + r tan(phi) = {:.2} {unit}; jaw span [{:.2}, {:.2}] {unit}, S1 = [{:.2}, {:.2}] {unit}",
+            "b1 = {:.2} {unit}, b2 = {:.2} {unit}, g + r tan(phi) = {:.2} {unit}; jaw span [{:.2}, {:.2}] {unit}, S1 = [{:.2}, {:.2}] {unit}",
             p.b1,
             p.b2,
             p.rotation_bound,
@@ -775,7 +775,7 @@ fn detail_lines(e: &Explanation, unit: &str) -> Vec<DetailLine> {
                     c.id,
                     if c.passed { "pass" } else { "FAIL" },
                     c.name,
-                    c.detail
+                    c.detail.describe(unit)
                 ),
                 indent: 1,
                 status: Some(c.passed),

@@ -14,7 +14,8 @@ pub struct PlanPicture {
     pub title: String,
     /// Picture width in pixels; the height follows from the part's shape.
     pub width: f64,
-    /// How many sampled perturbations (`k = 0..count`) to overlay as faint outlines.
+    /// At most how many of the run's perturbations (`k = 0..count`, capped
+    /// at the run's `N`) to overlay as faint outlines.
     pub perturbations: usize,
     /// Draw one-sigma circles at the vertices (as in the paper's Fig. 1).
     pub vertex_sigma: bool,
@@ -44,7 +45,7 @@ const SIDE: f64 = 24.0;
 
 /// The plan picture of `report` (a run on `model`) as an SVG document.
 ///
-/// It shows the nominal part `S_0` (filled), `options.perturbations` sampled
+/// It shows the nominal part `S_0` (filled), up to `options.perturbations` of the run's
 /// perturbations as faint outlines, the nominal centre of mass with its
 /// one-sigma circle (and optional one-sigma circles at the vertices), one
 /// approach line per candidate (from the contact point outward, length
@@ -71,9 +72,10 @@ pub fn plan_svg(model: &ObjectModel, report: &PlanReport, options: &PlanPicture)
     let q_of = |i: usize| report.grasps.get(i).map_or(0.0, |g| g.q);
     let q_star = report.q_star;
 
-    let perturbations: Vec<Vec<Point>> = (0..options.perturbations as u64)
-        .map(|k| model.perturbation(k).vertices)
-        .collect();
+    // Only perturbations the run folded in: the legend says "k of N".
+    let drawn = (options.perturbations as u64).min(report.perturbations);
+    let perturbations: Vec<Vec<Point>> =
+        (0..drawn).map(|k| model.perturbation(k).vertices).collect();
     let segments: Vec<(Point, Point)> = grasps
         .iter()
         .map(|g| approach_segment(g.point, g.direction, q_of(g.index), q_star, max_len, tick))
@@ -256,7 +258,7 @@ pub fn plan_svg(model: &ObjectModel, report: &PlanReport, options: &PlanPicture)
             ),
         ],
         &format!(
-            "centre of mass one-sigma circle (sigma = {})",
+            "centre of mass one-sigma circle (sigma = {} {unit})",
             num(model.uncertainty.sigma_com, 3)
         ),
     );
@@ -481,7 +483,11 @@ pub fn plan_svg(model: &ObjectModel, report: &PlanReport, options: &PlanPicture)
         &fixed::PERTURBATION.hex(),
         0.6,
         false,
-        &format!("{} perturbations", perturbations.len()),
+        &format!(
+            "{} of {} perturbations",
+            perturbations.len(),
+            report.perturbations
+        ),
     );
     swatch_line(
         &mut svg,

@@ -23,7 +23,41 @@ fn plan_picture_has_one_approach_line_per_candidate_and_both_gstar_jaws() {
     let doc = roxmltree::Document::parse(&svg).expect("xml");
 
     assert_eq!(count_class(&doc, "approach"), model.candidates.len());
-    assert_eq!(count_class(&doc, "perturbation"), 30);
+    // 30 asked for, but the run folded in only N = 20: those are drawn, and the
+    // legend says so.
+    assert_eq!(count_class(&doc, "perturbation"), 20);
+    let legend = texts_under(&doc, "legend");
+    assert!(
+        legend.iter().any(|t| t == "20 of 20 perturbations"),
+        "{legend:?}"
+    );
+    let fewer = plan_svg(
+        &model,
+        &report,
+        &PlanPicture {
+            perturbations: 8,
+            ..options.clone()
+        },
+    );
+    let fewer = roxmltree::Document::parse(&fewer).expect("xml");
+    assert_eq!(count_class(&fewer, "perturbation"), 8);
+    let legend = texts_under(&fewer, "legend");
+    assert!(
+        legend.iter().any(|t| t == "8 of 20 perturbations"),
+        "{legend:?}"
+    );
+    // The jaw-2 contact dots of g* have their two legend entries: a filled
+    // dot for a passing check, an open one for a failing check.
+    let dots: Vec<_> = doc
+        .descendants()
+        .filter(|n| n.attribute("class") == Some("legend-contact"))
+        .collect();
+    assert_eq!(dots.len(), 2);
+    assert_ne!(dots[0].attribute("fill"), Some("#ffffff"));
+    assert_eq!(dots[1].attribute("fill"), Some("#ffffff"));
+    for entry in ["jaw-2 contact, check passes", "jaw-2 contact, fails"] {
+        assert!(legend_has(&doc, entry), "no legend entry {entry:?}");
+    }
     assert_eq!(
         count_class(&doc, "vertex-sigma"),
         model.nominal.vertices().len()
@@ -456,4 +490,95 @@ fn pictures_give_lengths_in_the_parts_unit() {
         let line = lines.iter().find(|l| l.starts_with(step)).expect(step);
         assert!(line.contains(" mm"), "{line}");
     }
+    // Each length of the text block, of the Z condition lines and of the
+    // drawing's tooltips carries the unit, not just the last of a group.
+    let lengths = ["b1", "b2", "d", "g", "r", "S1", "g + r tan(phi)"];
+    let checked: usize = lines
+        .iter()
+        .map(|l| assert_lengths_in(l, &lengths, "mm"))
+        .sum();
+    assert!(checked >= 10, "only {checked} lengths in {lines:?}");
+    let z1 = lines
+        .iter()
+        .find(|l| l.starts_with("Z1"))
+        .expect("a Z1 line");
+    assert_eq!(assert_lengths_in(z1, &["r"], "mm"), 1, "{z1}");
+    for id in ["inverse-cone", "contact-section"] {
+        let title: String = by_id(&doc, id)
+            .expect(id)
+            .descendants()
+            .filter(|n| n.has_tag_name("title"))
+            .filter_map(|n| n.text())
+            .collect();
+        assert!(assert_lengths_in(&title, &lengths, "mm") >= 1, "{title}");
+    }
+    // The plan picture's centre-of-mass tooltip gives sigma in mm too.
+    let plan = roxmltree::Document::parse(&plan).expect("xml");
+    let sigma: String = by_id(&plan, "com-sigma")
+        .expect("com-sigma")
+        .descendants()
+        .filter(|n| n.has_tag_name("title"))
+        .filter_map(|n| n.text())
+        .collect();
+    assert_eq!(assert_lengths_in(&sigma, &["sigma"], "mm"), 1, "{sigma}");
+}
+
+/// The texts of every `<text>` element under the element with `id`.
+fn texts_under(doc: &roxmltree::Document, id: &str) -> Vec<String> {
+    by_id(doc, id)
+        .map(|g| {
+            g.descendants()
+                .filter(|n| n.has_tag_name("text"))
+                .map(|n| {
+                    n.descendants()
+                        .filter(|t| t.is_text())
+                        .filter_map(|t| t.text())
+                        .collect()
+                })
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+fn legend_has(doc: &roxmltree::Document, entry: &str) -> bool {
+    texts_under(doc, "legend").iter().any(|t| t == entry)
+}
+
+/// Every `NAME = x` in `text` is followed by ` unit`, and every interval
+/// `NAME = [a, b]` by `] unit`; returns how many were checked.
+fn assert_lengths_in(text: &str, names: &[&str], unit: &str) -> usize {
+    let mut checked = 0;
+    for name in names {
+        let key = format!("{name} = ");
+        for (at, _) in text.match_indices(&key) {
+            // Skip a longer name ending in this one (`b1` inside `sb1`).
+            if text[..at]
+                .chars()
+                .next_back()
+                .is_some_and(|c| c.is_alphanumeric() || c == '_')
+            {
+                continue;
+            }
+            let rest = &text[at + key.len()..];
+            // `b2 = g + mu r = 12.5 mm` names a formula, not a number.
+            if !rest.starts_with(|c: char| c.is_ascii_digit() || matches!(c, '-' | '+' | '[')) {
+                continue;
+            }
+            let tail = if rest.starts_with('[') {
+                let close = rest.find(']').expect("a closed interval");
+                &rest[close + 1..]
+            } else {
+                let end = rest
+                    .find(|c: char| !(c.is_ascii_digit() || matches!(c, '.' | '-' | '+')))
+                    .unwrap_or(rest.len());
+                &rest[end..]
+            };
+            assert!(
+                tail.starts_with(&format!(" {unit}")),
+                "{name} without its unit in {text:?}"
+            );
+            checked += 1;
+        }
+    }
+    checked
 }

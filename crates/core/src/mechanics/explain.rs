@@ -14,8 +14,94 @@ pub struct ConditionCheck {
     pub id: &'static str,
     pub name: &'static str,
     pub passed: bool,
-    /// The numbers behind it, in words.
-    pub detail: String,
+    /// The numbers behind it. Serialized as words without a length unit
+    /// (the part's unit is not known here); [`ConditionDetail::describe`]
+    /// gives the words with the unit.
+    #[serde(serialize_with = "detail_without_unit")]
+    pub detail: ConditionDetail,
+}
+
+/// The numbers behind one zero-slip condition (lengths in polygon units).
+#[derive(Debug, Clone, PartialEq)]
+pub enum ConditionDetail {
+    /// Z1: the centre of mass's signed distance `r` from the aligned edge.
+    ComSide { r: f64 },
+    /// Z3 / Z2 when jaw 1 is flush at first contact (nothing turns).
+    FlushAtContact { rotation: bool },
+    /// Z3: `d` against `g + r tan(phi)`, `above` when it must exceed it.
+    RotationBound { d: f64, bound: f64, above: bool },
+    /// Z2: `d` against `b2 = g + mu r` (`upper`) or `b1 = g - mu r`.
+    ConeBound { d: f64, bound: f64, upper: bool },
+    /// Z4: the foot `g` against the contact section `S1`.
+    StableFlush {
+        g: f64,
+        section: (f64, f64),
+        required: bool,
+    },
+    /// Z5: the edge entering the swept sector, if any.
+    Sweep { obstructed_by: Option<usize> },
+}
+
+impl ConditionDetail {
+    /// The numbers in words, each length followed by `unit` (`px`, `mm`,
+    /// ...; empty for none).
+    pub fn describe(&self, unit: &str) -> String {
+        let suffix = if unit.is_empty() {
+            String::new()
+        } else {
+            format!(" {unit}")
+        };
+        let l = |x: f64| format!("{x:.3}{suffix}");
+        match *self {
+            ConditionDetail::ComSide { r } => format!("r = {}", l(r)),
+            ConditionDetail::FlushAtContact { rotation: true } => {
+                "flush at first contact: no rotation needed".to_string()
+            }
+            ConditionDetail::FlushAtContact { rotation: false } => {
+                "flush at first contact: the push does not turn the part".to_string()
+            }
+            ConditionDetail::RotationBound { d, bound, above } => format!(
+                "d = {} must be {} g + r tan(phi) = {}",
+                l(d),
+                if above { ">" } else { "<" },
+                l(bound)
+            ),
+            ConditionDetail::ConeBound {
+                d,
+                bound,
+                upper: true,
+            } => format!("d = {} must be <= b2 = g + mu r = {}", l(d), l(bound)),
+            ConditionDetail::ConeBound {
+                d,
+                bound,
+                upper: false,
+            } => format!("d = {} must be >= b1 = g - mu r = {}", l(d), l(bound)),
+            ConditionDetail::StableFlush {
+                g,
+                section,
+                required,
+            } => format!(
+                "g = {} in S1 = [{:.3}, {:.3}]{suffix}{}",
+                l(g),
+                section.0,
+                section.1,
+                if required { "" } else { " (not required)" }
+            ),
+            ConditionDetail::Sweep {
+                obstructed_by: Some(by),
+            } => format!("edge {by} enters the sector the jaw sweeps"),
+            ConditionDetail::Sweep {
+                obstructed_by: None,
+            } => "the swept sector is clear".to_string(),
+        }
+    }
+}
+
+fn detail_without_unit<S: serde::Serializer>(
+    detail: &ConditionDetail,
+    serializer: S,
+) -> Result<S::Ok, S::Error> {
+    serializer.serialize_str(&detail.describe(""))
 }
 
 /// Jaw 1's first contact as explained.
@@ -128,21 +214,20 @@ pub fn explain(part: &Part, approach: &Approach, params: &PushParams) -> Explana
             id: "Z1",
             name: "centre of mass on the interior side of the aligned edge",
             passed: geometry.com_inside(),
-            detail: format!("r = {:.3}", geometry.r),
+            detail: ConditionDetail::ComSide { r: geometry.r },
         },
         ConditionCheck {
             id: "Z3",
             name: "rotates towards alignment",
             passed: geometry.rotates_towards_alignment(),
             detail: if phi == 0.0 {
-                "flush at first contact: no rotation needed".to_string()
+                ConditionDetail::FlushAtContact { rotation: true }
             } else {
-                format!(
-                    "d = {:.3} must be {} g + r tan(phi) = {:.3}",
-                    geometry.d,
-                    if phi > 0.0 { ">" } else { "<" },
-                    geometry.rotation_bound
-                )
+                ConditionDetail::RotationBound {
+                    d: geometry.d,
+                    bound: geometry.rotation_bound,
+                    above: phi > 0.0,
+                }
             },
         },
         ConditionCheck {
@@ -150,43 +235,36 @@ pub fn explain(part: &Part, approach: &Approach, params: &PushParams) -> Explana
             name: "no slip (inside the inverse friction cone)",
             passed: geometry.sticks(),
             detail: if phi == 0.0 {
-                "flush at first contact: the push does not turn the part".to_string()
+                ConditionDetail::FlushAtContact { rotation: false }
             } else if phi > 0.0 {
-                format!(
-                    "d = {:.3} must be <= b2 = g + mu r = {:.3}",
-                    geometry.d, geometry.b2
-                )
+                ConditionDetail::ConeBound {
+                    d: geometry.d,
+                    bound: geometry.b2,
+                    upper: true,
+                }
             } else {
-                format!(
-                    "d = {:.3} must be >= b1 = g - mu r = {:.3}",
-                    geometry.d, geometry.b1
-                )
+                ConditionDetail::ConeBound {
+                    d: geometry.d,
+                    bound: geometry.b1,
+                    upper: false,
+                }
             },
         },
         ConditionCheck {
             id: "Z4",
             name: "stable flush push (centre of mass over the contact section)",
             passed: geometry.stable_flush() || !params.require_stable_flush,
-            detail: format!(
-                "g = {:.3} in S1 = [{:.3}, {:.3}]{}",
-                geometry.g,
-                geometry.contact_section.0,
-                geometry.contact_section.1,
-                if params.require_stable_flush {
-                    ""
-                } else {
-                    " (not required)"
-                }
-            ),
+            detail: ConditionDetail::StableFlush {
+                g: geometry.g,
+                section: geometry.contact_section,
+                required: params.require_stable_flush,
+            },
         },
         ConditionCheck {
             id: "Z5",
             name: "jaw unobstructed while turning",
             passed: obstructed_by.is_none(),
-            detail: match obstructed_by {
-                Some(by) => format!("edge {by} enters the sector the jaw sweeps"),
-                None => "the swept sector is clear".to_string(),
-            },
+            detail: ConditionDetail::Sweep { obstructed_by },
         },
     ];
     explanation.push = Some(PushExplanation {
