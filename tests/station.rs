@@ -320,6 +320,23 @@ fn an_iceoryx2_request_equals_plan_json_and_a_repeat_comes_from_the_cache() {
 }
 
 #[test]
+fn a_cad_outline_through_the_station_equals_plan_of_the_outline() {
+    let outline = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/bracket.svg");
+    let flags: Vec<String> = ["--outline", outline, "-n", "20", "--seed", "4"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    let station = StationProcess::start("outline", &[]);
+    let plan = plan_json(&flags);
+    let request = request_json(&station.name, &flags);
+    assert_eq!(comparable(&request), comparable(&plan));
+    // The station planned the part in the outline's millimetres.
+    let document: serde_json::Value = serde_json::from_str(&request).unwrap();
+    assert_eq!(document["shape"]["units"], "mm", "{document}");
+    assert_eq!(station.terminate(), 143);
+}
+
+#[test]
 fn an_http_request_equals_plan_json_and_its_run_can_be_fetched() {
     let dir = temp_dir("http");
     let flags = part_and_flags(&dir);

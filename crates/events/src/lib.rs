@@ -274,8 +274,9 @@ pub fn schema_json(schema: &str) -> Option<String> {
 /// generic reader validates the decoded CBOR (a byte string) and its JSON
 /// form (RFC 8949 section 6.1 conversion, here standard padded base64 as the
 /// keyword says) alike. `pushgrasp log export` puts `type: string` back for
-/// its JSON copy.
-fn untype_byte_fields(value: &mut serde_json::Value) {
+/// its JSON copy. The station's schemas (CBOR over iceoryx2, JSON over HTTP)
+/// apply the same mapping.
+pub fn untype_byte_fields(value: &mut serde_json::Value) {
     match value {
         serde_json::Value::Object(map) => {
             if map.get("contentEncoding").and_then(|v| v.as_str()) == Some("base64") {

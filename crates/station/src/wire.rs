@@ -360,6 +360,11 @@ pub fn schema_json(name: &str) -> Option<String> {
         format!("https://pushgrasp.invalid/schemas/{name}.json").into(),
     );
     object.insert("description".into(), description.into());
+    // A photo's bytes are a CBOR byte string over iceoryx2 and base64 text over
+    // HTTP: the CBOR schemas' mapping (`contentEncoding`, no `type`) fits both.
+    object
+        .values_mut()
+        .for_each(pushgrasp_events::untype_byte_fields);
     serde_json::to_string_pretty(&value).ok().map(|s| s + "\n")
 }
 

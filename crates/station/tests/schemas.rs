@@ -66,6 +66,24 @@ fn requests_and_answers_validate_against_their_schemas() {
         assert!(requests.is_valid(&json), "{json}");
     }
     assert!(!requests.is_valid(&serde_json::json!({"type": "plan", "rho": 2})));
+    // The photo's bytes are a CBOR byte string over iceoryx2, which no JSON
+    // Schema `type` describes: the field says base64 and names no type, as
+    // the pipeline's CBOR schemas do, so a generic reader (Python `cbor2` +
+    // `jsonschema`) validates the CBOR form and the JSON form alike.
+    let schema: serde_json::Value =
+        serde_json::from_str(&schema_json(REQUEST_SCHEMA).unwrap()).unwrap();
+    let mut byte_fields = Vec::new();
+    find_byte_fields(&schema, "", &mut byte_fields);
+    assert!(!byte_fields.is_empty());
+    for (path, field) in &byte_fields {
+        assert!(field.get("type").is_none(), "{path}: {field}");
+    }
+    assert!(
+        byte_fields
+            .iter()
+            .any(|(p, _)| p.ends_with("/image/properties/bytes")),
+        "{byte_fields:?}"
+    );
     let responses = validator(RESPONSE_SCHEMA);
     for response in [
         StationResponse::Planned {
@@ -91,5 +109,29 @@ fn requests_and_answers_validate_against_their_schemas() {
     ] {
         let json = serde_json::to_value(&response).unwrap();
         assert!(responses.is_valid(&json), "{json}");
+    }
+}
+
+/// Every sub-schema of `value` with `contentEncoding: base64`, with its JSON pointer.
+fn find_byte_fields(
+    value: &serde_json::Value,
+    path: &str,
+    out: &mut Vec<(String, serde_json::Value)>,
+) {
+    match value {
+        serde_json::Value::Object(map) => {
+            if map.get("contentEncoding").and_then(|v| v.as_str()) == Some("base64") {
+                out.push((path.to_string(), value.clone()));
+            }
+            for (k, v) in map {
+                find_byte_fields(v, &format!("{path}/{k}"), out);
+            }
+        }
+        serde_json::Value::Array(items) => {
+            for (i, v) in items.iter().enumerate() {
+                find_byte_fields(v, &format!("{path}/{i}"), out);
+            }
+        }
+        _ => {}
     }
 }
