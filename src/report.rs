@@ -414,3 +414,28 @@ impl PlanDocument {
         out
     }
 }
+
+/// The CSV writer of pushgrasp's tables (`experiment`, `convergence`): commas,
+/// `\n` line ends, a field quoted only when it holds a comma, a quote or a
+/// line break (RFC 4180 quoting).
+pub fn csv_writer<W: std::io::Write>(out: W) -> csv::Writer<W> {
+    csv::WriterBuilder::new()
+        .terminator(csv::Terminator::Any(b'\n'))
+        .from_writer(out)
+}
+
+#[cfg(test)]
+mod csv_tests {
+    #[test]
+    fn csv_fields_are_quoted_only_when_they_need_it() {
+        let mut out = super::csv_writer(Vec::new());
+        out.write_record(["l_bracket", "83.5", ""]).unwrap();
+        out.write_record(["a,b", "say \"hi\"", "two\r\nlines"])
+            .unwrap();
+        let text = String::from_utf8(out.into_inner().unwrap()).unwrap();
+        assert_eq!(
+            text,
+            "l_bracket,83.5,\n\"a,b\",\"say \"\"hi\"\"\",\"two\r\nlines\"\n"
+        );
+    }
+}

@@ -14,27 +14,20 @@ pub const DEFAULT_RECORD_DIR: &str = "runs";
 
 /// A fresh run id: UTC time plus a short random suffix, e.g. `20261212T214501Z-3fa2`.
 pub fn new_run_id() -> String {
-    let now = SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .unwrap_or_default();
-    let secs = now.as_secs() as i64;
-    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
-    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + i64::from(m <= 2);
-    let suffix = (now.subsec_nanos() ^ (std::process::id().wrapping_mul(2_654_435_761))) & 0xffff;
+    let now = time::OffsetDateTime::now_utc();
+    // 16 bits from the OS's random source tell apart runs started in the same
+    // second; should it fail, the clock's nanoseconds and the process id do.
+    let suffix = getrandom::u32()
+        .unwrap_or_else(|_| now.nanosecond() ^ std::process::id().wrapping_mul(2_654_435_761))
+        & 0xffff;
     format!(
-        "{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z-{suffix:04x}",
-        rem / 3600,
-        rem / 60 % 60,
-        rem % 60
+        "{:04}{:02}{:02}T{:02}{:02}{:02}Z-{suffix:04x}",
+        now.year(),
+        u8::from(now.month()),
+        now.day(),
+        now.hour(),
+        now.minute(),
+        now.second()
     )
 }
 
@@ -211,6 +204,48 @@ pub fn record_dir(record: &Option<Option<PathBuf>>) -> Option<PathBuf> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_run_id_is_the_utc_time_and_a_random_hex_suffix() {
+        let before = time::OffsetDateTime::now_utc();
+        let ids: Vec<String> = (0..16).map(|_| new_run_id()).collect();
+        let after = time::OffsetDateTime::now_utc();
+        for id in &ids {
+            let (stamp, suffix) = id.split_once("Z-").expect("YYYYMMDDTHHMMSSZ-xxxx");
+            assert_eq!(stamp.len(), 15, "{id}");
+            assert_eq!(&stamp[8..9], "T", "{id}");
+            assert!(
+                stamp[..8]
+                    .bytes()
+                    .chain(stamp[9..].bytes())
+                    .all(|b| b.is_ascii_digit())
+            );
+            assert_eq!(suffix.len(), 4, "{id}");
+            assert!(
+                suffix
+                    .bytes()
+                    .all(|b| b.is_ascii_hexdigit() && !b.is_ascii_uppercase())
+            );
+            let seconds = |t: time::OffsetDateTime| {
+                format!(
+                    "{:04}{:02}{:02}T{:02}{:02}{:02}",
+                    t.year(),
+                    u8::from(t.month()),
+                    t.day(),
+                    t.hour(),
+                    t.minute(),
+                    t.second()
+                )
+            };
+            assert!(
+                (seconds(before).as_str()..=seconds(after).as_str()).contains(&stamp),
+                "{id} not between {before:?} and {after:?}"
+            );
+        }
+        // 16 draws of 16 random bits: all the same only with odds of 2^-240.
+        let first = &ids[0][17..];
+        assert!(ids.iter().any(|id| &id[17..] != first), "{ids:?}");
+    }
 
     #[test]
     fn rates_have_si_prefixes() {

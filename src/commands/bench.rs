@@ -13,8 +13,9 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use clap::Args;
+use pushgrasp_processes::procinfo::load_average;
 
-use crate::args::{PlannerArgs, build_model, with_threads};
+use crate::args::{PlannerArgs, build_model, input_error, with_threads};
 
 #[derive(Debug, Args)]
 pub struct BenchArgs {
@@ -97,6 +98,8 @@ pub struct BenchArgs {
 
     /// Time this pushgrasp command line (quoted, e.g. "sweep --all --json")
     /// as a child process, `--repeats` times, against `--baseline` if given.
+    /// Split as a POSIX shell would (quotes and backslashes keep a path with
+    /// spaces one argument), but nothing is expanded.
     #[arg(long, value_name = "ARGS", conflicts_with_all = ["pipeline", "processes"])]
     pub command: Option<String>,
 
@@ -926,13 +929,7 @@ fn without_timings(text: &str) -> String {
 /// `--command`: one pushgrasp command line, timed as a child process of this
 /// executable and, with `--baseline`, of the baseline executable, alternately.
 fn run_command(args: &BenchArgs) -> Result<()> {
-    let command: Vec<String> = args
-        .command
-        .as_deref()
-        .unwrap_or_default()
-        .split_whitespace()
-        .map(str::to_string)
-        .collect();
+    let command = command_words(args.command.as_deref().unwrap_or_default())?;
     let exe = std::env::current_exe()?;
     let mut runs: Vec<(&str, std::path::PathBuf, Vec<ChildRun>)> = vec![("new", exe, Vec::new())];
     if let Some(old) = &args.baseline {
@@ -1007,20 +1004,35 @@ fn run_command(args: &BenchArgs) -> Result<()> {
     Ok(())
 }
 
-/// The 1-, 5- and 15-minute load averages (`/proc/loadavg`), if readable.
-fn load_average() -> Option<String> {
-    let text = std::fs::read_to_string("/proc/loadavg").ok()?;
-    Some(
-        text.split_whitespace()
-            .take(3)
-            .collect::<Vec<_>>()
-            .join(" "),
-    )
+/// `--command`'s words, split by shell quoting rules.
+fn command_words(line: &str) -> Result<Vec<String>> {
+    shlex::split(line).ok_or_else(|| {
+        input_error(format!(
+            "--command {line:?}: an unterminated quote or a trailing backslash"
+        ))
+    })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_command_line_keeps_quoted_paths_with_spaces_whole() {
+        assert_eq!(
+            command_words(r#"plan --polygon "my parts/a b.json" -n 20"#).unwrap(),
+            ["plan", "--polygon", "my parts/a b.json", "-n", "20"]
+        );
+        assert_eq!(
+            command_words(r"plan --polygon my\ part.json").unwrap(),
+            ["plan", "--polygon", "my part.json"]
+        );
+        assert_eq!(
+            command_words("  sweep\t--all   --json ").unwrap(),
+            ["sweep", "--all", "--json"]
+        );
+        assert!(command_words(r#"plan --polygon "a.json"#).is_err());
+    }
 
     #[test]
     fn timings_and_identities_do_not_make_results_differ() {

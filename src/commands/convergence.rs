@@ -64,10 +64,17 @@ pub fn run(args: &ConvergenceArgs) -> Result<()> {
         report.perturbations,
         c.best_stable_from()
     );
-    println!("n,q_star,best_grasp,best_changed");
+    let mut out = crate::report::csv_writer(std::io::stdout().lock());
+    out.write_record(["n", "q_star", "best_grasp", "best_changed"])?;
     for (i, (q, b)) in c.q_star.iter().zip(&c.best).enumerate() {
         let changed = i > 0 && c.best[i - 1] != *b;
-        println!("{},{q},{b},{}", i + 1, u8::from(changed));
+        out.write_record([
+            (i + 1).to_string(),
+            q.to_string(),
+            b.to_string(),
+            u8::from(changed).to_string(),
+        ])?;
     }
+    out.flush()?;
     Ok(())
 }

@@ -346,14 +346,6 @@ fn summary_markdown(summary: &[PolicySummary], epsilon: f64, timings: &Timings) 
     t
 }
 
-fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
-    }
-}
-
 pub fn run(args: &ExperimentArgs) -> Result<()> {
     if !(args.epsilon.is_finite() && args.epsilon >= 0.0) {
         bail!(input_error(format!(
@@ -521,32 +513,48 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
         println!("{}", serde_json::to_string(&doc)?);
         return Ok(());
     }
-    let mut out = String::from(
-        "part,part_seed,replication,policy,stop,perturbations,evaluations,fixed_evaluations,fraction_of_fixed,chosen,chosen_reference_q,reference_best,reference_q_star,regret,within_epsilon\n",
-    );
+    let mut out = crate::report::csv_writer(std::io::stdout().lock());
+    out.write_record([
+        "part",
+        "part_seed",
+        "replication",
+        "policy",
+        "stop",
+        "perturbations",
+        "evaluations",
+        "fixed_evaluations",
+        "fraction_of_fixed",
+        "chosen",
+        "chosen_reference_q",
+        "reference_best",
+        "reference_q_star",
+        "regret",
+        "within_epsilon",
+    ])?;
     for r in &rows {
         let j = &r.judged;
         let opt = |v: Option<usize>| v.map_or(String::new(), |v| v.to_string());
-        let _ = writeln!(
-            out,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-            csv_field(&r.part),
-            r.part_seed,
-            r.replication,
-            csv_field(&r.policy),
-            serde_json::to_value(r.stop)?.as_str().unwrap_or_default(),
-            j.perturbations,
-            j.evaluations,
-            j.fixed_evaluations,
-            r.fraction_of_fixed,
+        out.write_record([
+            r.part.clone(),
+            r.part_seed.to_string(),
+            r.replication.to_string(),
+            r.policy.clone(),
+            serde_json::to_value(r.stop)?
+                .as_str()
+                .unwrap_or_default()
+                .to_string(),
+            j.perturbations.to_string(),
+            j.evaluations.to_string(),
+            j.fixed_evaluations.to_string(),
+            r.fraction_of_fixed.to_string(),
             opt(j.chosen),
-            j.chosen_reference_q,
+            j.chosen_reference_q.to_string(),
             opt(j.reference_best),
-            j.reference_q_star,
-            j.regret,
-            j.within_epsilon
-        );
+            j.reference_q_star.to_string(),
+            j.regret.to_string(),
+            j.within_epsilon.to_string(),
+        ])?;
     }
-    print!("{out}");
+    out.flush()?;
     Ok(())
 }

@@ -10,6 +10,7 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result, bail};
+use pushgrasp_processes::procinfo::resident_kib;
 use pushgrasp_station::{PlanCall, StationRequest, StationResponse};
 
 /// The longest one request may take (a planned request takes milliseconds; a station that
@@ -77,7 +78,7 @@ impl BenchStation {
     }
 
     fn rss_kib(&self) -> Option<u64> {
-        rss_kib(self.child.id())
+        resident_kib(self.child.id())
     }
 
     /// The resident memory of the station and of its stage processes together.
@@ -86,17 +87,9 @@ impl BenchStation {
             Ok(StationResponse::Status(status)) => status.processes,
             _ => return None,
         };
-        let stages: u64 = stages.iter().filter_map(|p| rss_kib(p.pid)).sum();
+        let stages: u64 = stages.iter().filter_map(|p| resident_kib(p.pid)).sum();
         Some(self.rss_kib()? + stages)
     }
-}
-
-fn rss_kib(pid: u32) -> Option<u64> {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))
-        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
 }
 
 impl BenchStation {

@@ -24,6 +24,7 @@ pub mod commands;
 mod common;
 pub mod contour;
 pub mod perturb;
+pub mod procinfo;
 pub mod supervisor;
 pub mod warm;
 pub mod worker;

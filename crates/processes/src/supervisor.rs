@@ -309,17 +309,6 @@ pub fn supervise(
     })
 }
 
-/// Whether process `pid` is stopped (by SIGSTOP or a tracer), from `/proc/<pid>/stat`.
-pub(crate) fn is_stopped(pid: u32) -> bool {
-    let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
-        return false;
-    };
-    // The state follows the command name, which is in parentheses and may hold spaces.
-    stat.rsplit_once(')')
-        .and_then(|(_, rest)| rest.split_whitespace().next())
-        .is_some_and(|state| state == "T" || state == "t")
-}
-
 pub(crate) type PlanPorts = (
     IpcNode,
     pushgrasp_ipc::Subscriber,
@@ -437,7 +426,7 @@ fn follow(
             node.cleanup_dead_nodes();
             let _ = control_out.refresh();
             for c in children.iter_mut().filter(|c| c.exited.is_none()) {
-                if !c.seen_stopped && is_stopped(c.child.id()) {
+                if !c.seen_stopped && crate::procinfo::is_stopped(c.child.id()) {
                     c.seen_stopped = true;
                 }
                 if let Ok(Some(s)) = c.child.try_wait() {
