@@ -203,16 +203,6 @@ impl std::fmt::Debug for WarmSupervisor {
     }
 }
 
-/// Whether process `pid` is alive (not gone, not a zombie).
-fn alive(pid: u32) -> bool {
-    let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
-        return false;
-    };
-    stat.rsplit_once(')')
-        .and_then(|(_, rest)| rest.split_whitespace().next())
-        .is_some_and(|state| state != "Z" && state != "X")
-}
-
 impl WarmSupervisor {
     /// Starts every stage process and waits until each has opened its ports.
     pub fn start(options: WarmOptions) -> Result<WarmSupervisor, ProcessError> {
@@ -542,7 +532,7 @@ impl WarmSupervisor {
                 .generation
                 .children
                 .iter()
-                .filter(|c| c.exited.is_none() && alive(c.child.id()))
+                .filter(|c| c.exited.is_none() && crate::procinfo::is_alive(c.child.id()))
                 .count(),
             expected: self.kinds().len(),
             restarts: self.restarts,
