@@ -111,11 +111,24 @@ pub fn human_rate(per_second: f64) -> String {
     if !per_second.is_finite() || per_second <= 0.0 {
         return "0".to_string();
     }
-    let (value, prefix) = [(1e12, " T"), (1e9, " G"), (1e6, " M"), (1e3, " k")]
-        .into_iter()
-        .find(|(scale, _)| per_second >= *scale)
-        .map_or((per_second, ""), |(scale, p)| (per_second / scale, p));
-    let digits = if value >= 100.0 { 0 } else { 1 };
+    let digits = |value: f64| -> usize { if value >= 100.0 { 0 } else { 1 } };
+    // The prefix is chosen after rounding, so that 999,999 reads "1.0 M", not "1000 k".
+    let shown = |value: f64| {
+        let scale = if digits(value) == 0 { 1.0 } else { 10.0 };
+        (value * scale).round() / scale
+    };
+    let (value, prefix) = [
+        (1.0, ""),
+        (1e3, " k"),
+        (1e6, " M"),
+        (1e9, " G"),
+        (1e12, " T"),
+    ]
+    .into_iter()
+    .map(|(scale, prefix)| (per_second / scale, prefix))
+    .find(|&(value, prefix)| shown(value) < 1000.0 || prefix == " T")
+    .unwrap_or((per_second, ""));
+    let digits = digits(shown(value));
     format!("{value:.digits$}{prefix}")
 }
 
@@ -255,6 +268,10 @@ mod tests {
         assert_eq!(human_rate(3.66e6), "3.7 M");
         assert_eq!(human_rate(42.0), "42.0");
         assert_eq!(human_rate(f64::NAN), "0");
+        assert_eq!(human_rate(999_999.0), "1.0 M");
+        assert_eq!(human_rate(999.96), "1.0 k");
+        assert_eq!(human_rate(99.96), "100");
+        assert_eq!(human_rate(5e15), "5000 T");
     }
 
     #[test]
