@@ -359,6 +359,21 @@ pub(crate) fn nominal_comparison(
     }
 }
 
+/// Runs `f` with this thread's evaluation scratch space. One per thread for
+/// the thread's life: rayon's `map_init` made a new one for every job it
+/// split off, and growing fresh buffers cost a 2-thread run about a sixth
+/// more CPU per evaluation than a 1-thread run.
+fn with_scratch<T>(f: impl FnOnce(&mut Scratch) -> T) -> T {
+    thread_local! {
+        static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
+    }
+    SCRATCH.with(|scratch| match scratch.try_borrow_mut() {
+        Ok(mut scratch) => f(&mut scratch),
+        // Only if `f` itself reached here again on this thread (it does not).
+        Err(_) => f(&mut Scratch::default()),
+    })
+}
+
 /// Runs the whole planner on `model` using the current rayon thread pool.
 ///
 /// ```
@@ -394,7 +409,7 @@ pub fn plan(model: &ObjectModel) -> PlanReport {
             let evaluate = |range: std::ops::Range<u64>| -> Vec<ShapeEvaluation> {
                 range
                     .into_par_iter()
-                    .map_init(Scratch::default, |scratch, k| model.evaluate_k(k, scratch))
+                    .map(|k| with_scratch(|scratch| model.evaluate_k(k, scratch)))
                     .collect()
             };
             let mut folding = next_range(&aggregator).map(evaluate);
@@ -435,9 +450,11 @@ fn plan_adaptive(model: &ObjectModel) -> PlanReport {
                 let start = fold.next_k();
                 let evaluations: Vec<ShapeEvaluation> = (start..allocation.k_end)
                     .into_par_iter()
-                    .map_init(Scratch::default, |scratch, k| match &subset {
-                        None => model.evaluate_k(k, scratch),
-                        Some(s) => s.evaluate(model, &model.perturbation(k), scratch),
+                    .map(|k| {
+                        with_scratch(|scratch| match &subset {
+                            None => model.evaluate_k(k, scratch),
+                            Some(s) => s.evaluate(model, &model.perturbation(k), scratch),
+                        })
                     })
                     .collect();
                 for evaluation in &evaluations {
