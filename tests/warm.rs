@@ -80,10 +80,14 @@ fn prefix_id(prefix: &str) -> String {
     format!("t{}-{prefix}", std::process::id() % 100_000)
 }
 
-fn start(prefix: &str, workers: u32) -> WarmPipeline {
+/// The warm pipeline's configuration for this test's own prefix.
+fn config(prefix: &str, workers: u32) -> WarmConfig {
     let exe = PathBuf::from(env!("CARGO_BIN_EXE_pushgrasp"));
-    let id = prefix_id(prefix);
-    WarmPipeline::start(WarmConfig::new(exe, Prefix::for_run(&id).unwrap(), workers)).unwrap()
+    WarmConfig::new(exe, Prefix::for_run(&prefix_id(prefix)).unwrap(), workers)
+}
+
+fn start(prefix: &str, workers: u32) -> WarmPipeline {
+    WarmPipeline::start(config(prefix, workers)).unwrap()
 }
 
 fn shut_down(pipeline: WarmPipeline) {
@@ -244,9 +248,7 @@ fn a_worker_killed_between_runs_is_one_restart_and_the_runs_go_on() {
 
 #[test]
 fn a_recorded_run_waits_for_a_dead_workers_backoff_so_every_worker_logs_it() {
-    let exe = PathBuf::from(env!("CARGO_BIN_EXE_pushgrasp"));
-    let id = format!("t{}-wkill-rec", std::process::id() % 100_000);
-    let mut config = WarmConfig::new(exe, Prefix::for_run(&id).unwrap(), 2);
+    let mut config = config("wkill-rec", 2);
     // Far longer than the run: a recorded run that did not wait for the replacement
     // would have no log of worker-1.
     config.restart.backoff_initial = Duration::from_millis(1_500);
@@ -304,9 +306,7 @@ fn perturb_killed_during_a_run_is_retried_once_with_the_same_result() {
 
 #[test]
 fn a_stalled_aggregator_is_noticed_and_the_run_is_retried_with_the_same_result() {
-    let exe = PathBuf::from(env!("CARGO_BIN_EXE_pushgrasp"));
-    let id = format!("t{}-stall", std::process::id() % 100_000);
-    let mut config = WarmConfig::new(exe, Prefix::for_run(&id).unwrap(), 1);
+    let mut config = config("stall", 1);
     // Below the floor: the limit becomes twice the lease timeout plus 5 s.
     config.stall_limit = Duration::from_millis(1);
     let mut pipeline = WarmPipeline::start(config).unwrap();
@@ -429,9 +429,7 @@ fn a_deadline_ends_the_run_with_the_result_so_far_in_process_and_warm() {
 
 #[test]
 fn runs_in_station_mode_go_through_the_owner_thread_of_a_warm_handle() {
-    let exe = PathBuf::from(env!("CARGO_BIN_EXE_pushgrasp"));
-    let id = format!("t{}-handle", std::process::id() % 100_000);
-    let warm = WarmHandle::start(WarmConfig::new(exe, Prefix::for_run(&id).unwrap(), 2)).unwrap();
+    let warm = WarmHandle::start(config("handle", 2)).unwrap();
     assert_eq!(warm.workers(), 2);
     let labels: Vec<String> = warm.pids().into_iter().map(|(l, _)| l).collect();
     for label in ["contour", "perturb", "aggregate", "worker-0", "worker-1"] {

@@ -246,7 +246,7 @@ pub fn log_scene<M: StageMachine>(
     model: Option<&pushgrasp_core::ObjectModel>,
     report: Option<&pushgrasp_core::PlanReport>,
 ) -> Result<(), HostError> {
-    let (true, Some(model)) = (plan.recorder_mut().is_some(), model) else {
+    let Some(model) = model.filter(|_| plan.recorder_mut().is_some()) else {
         return Ok(());
     };
     let scene = scene_json(model, report, &scene_perturbations(model));
