@@ -75,12 +75,19 @@ pub enum RunError {
 
 type Bytes = Arc<[u8]>;
 
-/// What travels on a stage's inbox: the encoded bytes (what is logged and
-/// what would cross shared memory) with their decoded form, so that a
-/// broadcast is decoded once, not once per receiver.
-#[derive(Clone)]
+/// One message as it travels: the encoded bytes (what is logged and what
+/// would cross shared memory) with their decoded form, so that a broadcast is
+/// decoded once, not once per receiver.
+type Shared = Arc<(Message, Bytes)>;
+
+/// What travels on a stage's inbox.
 enum Mail {
-    Message(Arc<(Message, Bytes)>),
+    /// Messages for this receiver, in the order they were sent: everything
+    /// one stage produced for it in one turn of its loop. One send per
+    /// receiver and turn, not per message, because every send to a sleeping
+    /// thread is a wake-up (a futex call and a context switch), and those,
+    /// not the stages' work, were most of an adaptive run's time.
+    Messages(Vec<Shared>),
     /// The run is over: finish the log and exit now.
     Shutdown,
 }
@@ -112,45 +119,51 @@ struct Routes {
 }
 
 impl Routes {
-    /// Sends `out` to its receivers. A receiver that has already finished is not an error.
-    /// The contour stage runs before the threads start and is fed directly.
+    /// Sends `out` to its receivers, one mail per receiver. A receiver that
+    /// has already finished is not an error. The contour stage runs before
+    /// the threads start and is fed directly.
     fn route(&self, out: Vec<Outgoing>) {
+        let mut perturb = Vec::new();
+        let mut aggregate = Vec::new();
+        let mut plan = Vec::new();
+        let mut workers = vec![Vec::new(); self.workers.len()];
         for o in out {
             let bytes: Bytes = o.bytes.into();
             let route = routing::route(&o.event);
             let addressee = routing::addressee(&o.event);
-            let mail = Mail::Message(Arc::new((
+            let shared: Shared = Arc::new((
                 Message {
                     header: o.header,
                     event: o.event,
                 },
                 bytes,
-            )));
+            ));
             for stage in route.receivers {
                 match stage {
-                    Stage::Perturb => {
-                        let _ = self.perturb.send(mail.clone());
-                    }
-                    Stage::Aggregate => {
-                        let _ = self.aggregate.send(mail.clone());
-                    }
-                    Stage::Plan => {
-                        let _ = self.plan.send(mail.clone());
-                    }
+                    Stage::Perturb => perturb.push(shared.clone()),
+                    Stage::Aggregate => aggregate.push(shared.clone()),
+                    Stage::Plan => plan.push(shared.clone()),
                     Stage::Worker => match addressee {
                         Some(w) => {
-                            if let Some(inbox) = self.workers.get(w as usize) {
-                                let _ = inbox.send(mail.clone());
+                            if let Some(inbox) = workers.get_mut(w as usize) {
+                                inbox.push(shared.clone());
                             }
                         }
-                        None => {
-                            for inbox in &self.workers {
-                                let _ = inbox.send(mail.clone());
-                            }
-                        }
+                        None => workers
+                            .iter_mut()
+                            .for_each(|inbox| inbox.push(shared.clone())),
                     },
                     Stage::Contour => {}
                 }
+            }
+        }
+        let inboxes = std::iter::once((&self.perturb, perturb))
+            .chain(std::iter::once((&self.aggregate, aggregate)))
+            .chain(std::iter::once((&self.plan, plan)))
+            .chain(self.workers.iter().zip(workers));
+        for (inbox, messages) in inboxes {
+            if !messages.is_empty() {
+                let _ = inbox.send(Mail::Messages(messages));
             }
         }
     }
@@ -205,13 +218,31 @@ fn run_stage(
             None => Duration::from_millis(100),
         };
         match inbox.recv_timeout(wait) {
-            Ok(Mail::Shutdown) => break,
-            Ok(Mail::Message(shared)) => {
-                let (message, bytes) = &*shared;
-                has_model |= matches!(message.event, Event::ObjectModel(_));
-                let out = host.deliver_message(message, bytes).map_err(fail)?;
+            Ok(first) => {
+                // Everything already waiting is handled in this turn and what
+                // it produced is sent together (see `Mail`).
+                let mut out = Vec::new();
+                let mut end = false;
+                for mail in std::iter::once(first).chain(inbox.try_iter()) {
+                    let Mail::Messages(messages) = mail else {
+                        end = true;
+                        break;
+                    };
+                    for shared in messages {
+                        let (message, bytes) = &*shared;
+                        has_model |= matches!(message.event, Event::ObjectModel(_));
+                        out.extend(host.deliver_message(message, bytes).map_err(fail)?);
+                        if host.machine().is_finished() {
+                            end = true;
+                            break;
+                        }
+                    }
+                    if end {
+                        break;
+                    }
+                }
                 routes.route(out);
-                if host.machine().is_finished() {
+                if end {
                     break;
                 }
             }
@@ -419,24 +450,32 @@ pub fn run_in_process(
                 };
                 match plan_rx.recv_timeout(wait) {
                     Ok(Mail::Shutdown) => break,
-                    Ok(Mail::Message(shared)) => {
-                        let (message, bytes) = &*shared;
-                        if let Event::Progress(p) = &message.event {
-                            on_progress(p);
+                    Ok(Mail::Messages(messages)) => {
+                        let mut settled = false;
+                        for shared in messages {
+                            let (message, bytes) = &*shared;
+                            if let Event::Progress(p) = &message.event {
+                                on_progress(p);
+                            }
+                            if let Event::Stop(s) = &message.event
+                                && message.header.stage == Stage::Aggregate
+                            {
+                                stop = Some(s.reason);
+                            }
+                            // A plan-stage error must still shut the stages down below:
+                            // the scope waits for every thread.
+                            if let Err(e) = plan.deliver_message(message, bytes) {
+                                outcome = Err(plan_fail(e));
+                                settled = true;
+                                break;
+                            }
+                            if let Some(r) = plan.machine().plan_result() {
+                                outcome = Ok(r.clone());
+                                settled = true;
+                                break;
+                            }
                         }
-                        if let Event::Stop(s) = &message.event
-                            && message.header.stage == Stage::Aggregate
-                        {
-                            stop = Some(s.reason);
-                        }
-                        // A plan-stage error must still shut the stages down below:
-                        // the scope waits for every thread.
-                        if let Err(e) = plan.deliver_message(message, bytes) {
-                            outcome = Err(plan_fail(e));
-                            break;
-                        }
-                        if let Some(r) = plan.machine().plan_result() {
-                            outcome = Ok(r.clone());
+                        if settled {
                             break;
                         }
                     }
