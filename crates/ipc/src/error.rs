@@ -126,6 +126,29 @@ pub enum IpcError {
         reason: String,
     },
 
+    /// iceoryx2 did not finish creating the process's node in time: it retries without
+    /// limit on a global management segment that is empty or never initialised, which only
+    /// a file planted under the prefix's name produces.
+    #[error(
+        "creating the shared-memory node {node} did not finish within {limit:?}{segments}; \
+         if another process planted the prefix's node counter, remove it and start again"
+    )]
+    NodeCreationStuck {
+        /// The node's name.
+        node: String,
+        /// The bound that elapsed.
+        limit: Duration,
+        /// `: <path>, ...` of the prefix's global management segments, or empty.
+        segments: String,
+    },
+
+    /// SIGINT or SIGTERM arrived while iceoryx2 was still creating the node.
+    #[error("interrupted while creating the shared-memory node {node}")]
+    NodeCreationInterrupted {
+        /// The node's name.
+        node: String,
+    },
+
     /// Another live run already uses this run id.
     #[error(
         "run id {run_id:?} is already in use by a live run ({holder}); pick another --run-id or wait for it to end"

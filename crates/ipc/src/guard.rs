@@ -13,6 +13,10 @@
 //! opens: a file of another account makes node creation fail, and an empty one makes iceoryx2
 //! retry forever (`MappingSizeIsZero` is retried without a timeout).
 //!
+//! What the guard cannot see, a segment planted after it looked, the bounded node creation of
+//! [`IpcNode::new`](crate::IpcNode::new) catches: it gives up after
+//! [`NODE_CREATION_LIMIT`](crate::NODE_CREATION_LIMIT) or on SIGINT/SIGTERM.
+//!
 //! [`guard_global_segment`] runs before a node is created and refuses such a file;
 //! [`restrict_global_segment`] runs after and sets the mode of ours to 0600.
 

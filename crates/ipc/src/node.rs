@@ -191,12 +191,72 @@ fn state_of(peers: &[Peer], name: &str) -> PeerState {
     state
 }
 
+/// How long node creation may take. iceoryx2 creates a node in milliseconds, or in a second
+/// or two on a loaded machine while it cleans up the nodes of crashed processes; past this it
+/// is stuck on a planted global management segment and retries forever (see [`crate::guard`]).
+pub const NODE_CREATION_LIMIT: Duration = Duration::from_secs(10);
+
+/// Creates an iceoryx2 node on a helper thread and waits at most `limit` for it, giving up at
+/// once when `stop()` becomes true. iceoryx2's own wait on an empty global management segment
+/// has no bound and looks at no signal; a thread stuck there is left behind (it only sleeps
+/// in 1 ms steps) and ends with the process, which the caller's error then ends.
+fn create_node_bounded(
+    name: NodeName,
+    iox: &Config,
+    limit: Duration,
+    stop: impl Fn() -> bool,
+) -> Result<Node<ipc::Service>> {
+    const POLL: Duration = Duration::from_millis(20);
+    let node_name = name.as_str().to_owned();
+    let (tx, rx) = std::sync::mpsc::sync_channel(1);
+    let iox = iox.clone();
+    std::thread::Builder::new()
+        .name("iceoryx2-node".into())
+        .spawn(move || {
+            let created = NodeBuilder::new()
+                .name(&name)
+                .config(&iox)
+                .create::<ipc::Service>();
+            // The receiver is gone when the caller gave up: the node is dropped here.
+            let _ = tx.send(created);
+        })
+        .map_err(|source| IpcError::Io {
+            op: "start the node-creation thread for",
+            path: node_name.clone().into(),
+            source,
+        })?;
+    let started = std::time::Instant::now();
+    loop {
+        match rx.recv_timeout(POLL) {
+            Ok(created) => return created.map_err(|e| IpcError::iox("create node", node_name, e)),
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
+                return Err(IpcError::Iceoryx {
+                    op: "create node",
+                    service: node_name,
+                    source: crate::error::Iox2Error::Other("the creating thread panicked".into()),
+                });
+            }
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
+        }
+        if stop() {
+            return Err(IpcError::NodeCreationInterrupted { node: node_name });
+        }
+        if started.elapsed() >= limit {
+            return Err(IpcError::NodeCreationStuck {
+                node: node_name,
+                limit,
+                segments: String::new(),
+            });
+        }
+    }
+}
+
 /// The iceoryx2 node of this process. Create one per process (or per thread in tests),
 /// named after its [`Role`]; every service handle is built from it.
 ///
 /// Creating it installs iceoryx2's SIGINT/SIGTERM handler right away (instead of lazily at
-/// the first wait), so a termination request between start-up and the first wait is not a
-/// dirty exit. From then on those signals no longer kill the process: poll
+/// the first wait), so a termination request during start-up is not a dirty exit, and ends
+/// a creation that iceoryx2 cannot finish ([`NODE_CREATION_LIMIT`] bounds it otherwise). From then on those signals no longer kill the process: poll
 /// [`termination_requested`] or use a [`WaitLoop`](crate::WaitLoop).
 #[derive(Debug)]
 pub struct IpcNode {
@@ -214,7 +274,8 @@ impl IpcNode {
     /// segment private (mode 0600, [`restrict_global_segment`](crate::restrict_global_segment)).
     ///
     /// # Errors
-    /// [`IpcError::InvalidConfig`], [`IpcError::UnsafeRoot`], [`IpcError::ForeignFile`] or
+    /// [`IpcError::InvalidConfig`], [`IpcError::UnsafeRoot`], [`IpcError::ForeignFile`],
+    /// [`IpcError::NodeCreationStuck`], [`IpcError::NodeCreationInterrupted`] or
     /// [`IpcError::Iceoryx`].
     pub fn new(cfg: &IpcConfig, role: Role) -> Result<Self> {
         let iox = cfg.iceoryx_config()?;
@@ -225,13 +286,24 @@ impl IpcNode {
             value: name_str.clone(),
             reason: "rejected by iceoryx2",
         })?;
-        let node = NodeBuilder::new()
-            .name(&name)
-            .config(&iox)
-            .create::<ipc::Service>()
-            .map_err(|e| IpcError::iox("create node", name_str, e))?;
-        crate::guard::restrict_global_segment(cfg)?;
+        // The signal handlers first, so that a SIGTERM during the creation is seen.
         termination_requested();
+        let node = match create_node_bounded(name, &iox, NODE_CREATION_LIMIT, termination_requested)
+        {
+            Err(IpcError::NodeCreationStuck { node, limit, .. }) => {
+                let segments = crate::guard::global_segments(cfg).unwrap_or_default();
+                return Err(IpcError::NodeCreationStuck {
+                    node,
+                    limit,
+                    segments: segments
+                        .iter()
+                        .map(|p| format!(": {}", p.display()))
+                        .collect(),
+                });
+            }
+            created => created?,
+        };
+        crate::guard::restrict_global_segment(cfg)?;
         Ok(Self {
             node,
             cfg: cfg.clone(),
@@ -436,5 +508,45 @@ mod tests {
         assert_eq!(state_of(&peers, "worker-1"), PeerState::Alive);
         assert_eq!(state_of(&peers[..1], "worker-1"), PeerState::Dead);
         assert_eq!(state_of(&peers, "perturb"), PeerState::Absent);
+    }
+
+    /// An empty global management segment, planted after the guard looked (the guard itself
+    /// removes one it sees): iceoryx2 would retry for ever; the bounded creation gives up at
+    /// its limit, or at once when asked to stop, and names the node.
+    #[test]
+    fn a_node_creation_stuck_on_a_planted_segment_ends_at_its_limit_or_on_a_stop() {
+        let cfg = IpcConfig::unique();
+        let iox = cfg.iceoryx_config().unwrap();
+        let planted = crate::config::shm_dir().join(format!(
+            "{}9204dd183d1c4d8e1ff592a30766ffa6765aa8b5_node.0_10_0.global_mgmt",
+            cfg.prefix()
+        ));
+        std::fs::write(&planted, b"").unwrap();
+        let name = || NodeName::new("stuck").unwrap();
+
+        let limit = Duration::from_millis(300);
+        let err = create_node_bounded(name(), &iox, limit, || false).unwrap_err();
+        assert!(
+            matches!(&err, IpcError::NodeCreationStuck { node, limit: l, .. } if node == "stuck" && *l == limit),
+            "{err}"
+        );
+
+        let asked = std::time::Instant::now();
+        let stop_after = Duration::from_millis(100);
+        let err = create_node_bounded(name(), &iox, Duration::from_secs(600), || {
+            asked.elapsed() >= stop_after
+        })
+        .unwrap_err();
+        assert!(
+            matches!(&err, IpcError::NodeCreationInterrupted { node } if node == "stuck"),
+            "{err}"
+        );
+
+        // Without the planted file the same creation succeeds (the helper threads that were
+        // left waiting on it fail once it is gone).
+        std::fs::remove_file(&planted).unwrap();
+        let node = create_node_bounded(name(), &iox, NODE_CREATION_LIMIT, || false).unwrap();
+        drop(node);
+        crate::cleanup_prefix(&cfg).unwrap();
     }
 }
