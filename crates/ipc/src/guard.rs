@@ -13,12 +13,15 @@
 //! opens: a file of another account makes node creation fail, and an empty one makes iceoryx2
 //! retry forever (`MappingSizeIsZero` is retried without a timeout).
 //!
-//! What the guard cannot see, a segment planted after it looked, the bounded node creation of
+//! So pushgrasp makes it itself: [`create_private_global_segment`] writes the segment iceoryx2
+//! would write, owner-only from its first moment, right before each node is created, and
+//! iceoryx2 opens it. [`guard_global_segment`] runs before that and refuses a segment of
+//! another account (and removes an empty one of our own, a crashed start);
+//! [`restrict_global_segment`] runs after and sets any of ours that is still open to others
+//! (one made by a build that did not create it itself) to 0600. What the guard cannot see, a
+//! segment planted after it looked, the bounded node creation of
 //! [`IpcNode::new`](crate::IpcNode::new) catches: it gives up after
 //! [`NODE_CREATION_LIMIT`](crate::NODE_CREATION_LIMIT) or on SIGINT/SIGTERM.
-//!
-//! [`guard_global_segment`] runs before a node is created and refuses such a file;
-//! [`restrict_global_segment`] runs after and sets the mode of ours to 0600.
 
 use std::ffi::OsStr;
 use std::fs::{File, OpenOptions};
@@ -140,6 +143,59 @@ pub fn restrict_global_segment(cfg: &IpcConfig) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The Rust type name of iceoryx2 0.10's node-counter state; the segment's name contains its
+/// SHA-1 (iceoryx2-cal's dynamic storage names every segment after its type).
+const NODE_COUNTER_TYPE: &str = "iceoryx2::node::global_management_segment::State";
+
+/// Creates the prefix's global management segment, if it does not exist yet, with the name
+/// and the initialised contents iceoryx2 0.10 gives it (a `u64` version stamp, then a `u32`
+/// node counter at 0, 16 bytes in all) but owner-only (0600) from the first moment, instead
+/// of iceoryx2's world-readable-and-writable 0666. iceoryx2 then only opens it. The file is
+/// written under a temporary name and linked into place, so no process ever sees it
+/// half-written, and an existing segment is left alone (`link` does not replace). Like
+/// iceoryx2's own open, iceoryx2 waits on an empty segment, so the node creation that
+/// follows runs bounded.
+pub(crate) fn create_private_global_segment(iox: &iceoryx2::config::Config) -> Result<()> {
+    let version = iceoryx2_bb_elementary::package_version::PackageVersion::get();
+    let name = format!(
+        "{}{}_node.{}_{}_{}{}",
+        iox.global.prefix,
+        sha1_smol::Sha1::from(NODE_COUNTER_TYPE).digest(),
+        version.major(),
+        version.minor(),
+        version.patch(),
+        iox.global.node.global_mgmt_suffix,
+    );
+    let dir = shm_dir();
+    let path = dir.join(&name);
+    if std::fs::symlink_metadata(&path).is_ok() {
+        return Ok(());
+    }
+    let mut contents = [0u8; 16];
+    contents[..8].copy_from_slice(&version.to_u64().to_ne_bytes());
+    let temporary = dir.join(format!("{name}.{}.tmp", std::process::id()));
+    let io = |op: &'static str, path: &Path| {
+        let path = path.to_path_buf();
+        move |source| IpcError::Io { op, path, source }
+    };
+    let written = OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o600)
+        .custom_flags(nix::fcntl::OFlag::O_NOFOLLOW.bits())
+        .open(&temporary)
+        .and_then(|mut file| file.write_all(&contents))
+        .map_err(io("write the node counter", &temporary));
+    let linked = written.and_then(|()| match std::fs::hard_link(&temporary, &path) {
+        Err(e) if e.kind() != std::io::ErrorKind::AlreadyExists => {
+            Err(io("publish the node counter", &path)(e))
+        }
+        _ => Ok(()),
+    });
+    let _ = std::fs::remove_file(&temporary);
+    linked
 }
 
 /// Proof that this process is the only live run of a run id (for this user): an exclusive

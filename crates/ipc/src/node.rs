@@ -213,10 +213,13 @@ fn create_node_bounded(
     std::thread::Builder::new()
         .name("iceoryx2-node".into())
         .spawn(move || {
-            let created = NodeBuilder::new()
-                .name(&name)
-                .config(&iox)
-                .create::<ipc::Service>();
+            let created = crate::guard::create_private_global_segment(&iox).and_then(|()| {
+                NodeBuilder::new()
+                    .name(&name)
+                    .config(&iox)
+                    .create::<ipc::Service>()
+                    .map_err(|e| IpcError::iox("create node", name.as_str(), e))
+            });
             // The receiver is gone when the caller gave up: the node is dropped here.
             let _ = tx.send(created);
         })
@@ -228,7 +231,7 @@ fn create_node_bounded(
     let started = std::time::Instant::now();
     loop {
         match rx.recv_timeout(POLL) {
-            Ok(created) => return created.map_err(|e| IpcError::iox("create node", node_name, e)),
+            Ok(created) => return created,
             Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
                 return Err(IpcError::Iceoryx {
                     op: "create node",
@@ -547,6 +550,40 @@ mod tests {
         std::fs::remove_file(&planted).unwrap();
         let node = create_node_bounded(name(), &iox, NODE_CREATION_LIMIT, || false).unwrap();
         drop(node);
+        crate::cleanup_prefix(&cfg).unwrap();
+    }
+
+    /// The node counter is born owner-only: iceoryx2 opens the segment pushgrasp made instead
+    /// of creating its own with mode 0666 (no chmod afterwards is needed, none is done here),
+    /// and counts nodes in it as its own (two nodes get different ids).
+    #[test]
+    fn the_node_counter_is_private_from_its_creation_and_iceoryx2_uses_it() {
+        use std::os::unix::fs::PermissionsExt;
+        let cfg = IpcConfig::unique();
+        let iox = cfg.iceoryx_config().unwrap();
+        assert!(crate::guard::global_segments(&cfg).unwrap().is_empty());
+        crate::guard::create_private_global_segment(&iox).unwrap();
+        let segments = crate::guard::global_segments(&cfg).unwrap();
+        assert_eq!(segments.len(), 1, "{segments:?}");
+        let mode = || {
+            std::fs::metadata(&segments[0])
+                .unwrap()
+                .permissions()
+                .mode()
+                & 0o777
+        };
+        assert_eq!(mode(), 0o600);
+        let create = |n: &str| {
+            create_node_bounded(NodeName::new(n).unwrap(), &iox, NODE_CREATION_LIMIT, || {
+                false
+            })
+            .unwrap()
+        };
+        let (first, second) = (create("first"), create("second"));
+        assert_ne!(first.id().value(), second.id().value());
+        assert_eq!(crate::guard::global_segments(&cfg).unwrap(), segments);
+        assert_eq!(mode(), 0o600);
+        drop((first, second));
         crate::cleanup_prefix(&cfg).unwrap();
     }
 }
