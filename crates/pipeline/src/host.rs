@@ -68,6 +68,12 @@ impl<M: StageMachine> StageHost<M> {
         &self.machine
     }
 
+    /// Lets the machine work ahead while nothing waits for it
+    /// ([`StageMachine::prepare`]); whether more of that work remains.
+    pub fn prepare(&mut self) -> bool {
+        self.machine.prepare()
+    }
+
     /// The instance number stamped on what this host sends.
     pub fn instance(&self) -> u32 {
         self.outbox.instance()

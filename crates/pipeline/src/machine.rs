@@ -32,6 +32,15 @@ pub trait StageMachine {
 
     /// Whether the stage has nothing left to do.
     fn is_finished(&self) -> bool;
+
+    /// Does a little work ahead of the inputs that will need it (the perturb
+    /// stage draws the perturbations of leases not yet asked for), when the
+    /// driver has nothing else for the stage. It changes no output: a
+    /// prepared value equals what `handle` would compute. Returns whether
+    /// more such work remains; a driver may call it again, or never.
+    fn prepare(&mut self) -> bool {
+        false
+    }
 }
 
 /// Stamps outgoing bodies with the producing stage's headers.

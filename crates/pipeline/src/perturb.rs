@@ -16,6 +16,7 @@
 
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
+use pushgrasp_core::Perturbation;
 use pushgrasp_events::{
     Allocation, Event, LeaseRequeued, Message, PerturbationBatch, RequeueReason, Stage, Stop,
     WorkIdle, WorkRequest,
@@ -105,6 +106,12 @@ pub struct PerturbStage {
     adaptive: bool,
     round: Option<Round>,
     parked: BTreeSet<u32>,
+    /// Perturbations from `next_k` on, drawn ahead of their lease while the
+    /// stage had nothing to do ([`StageMachine::prepare`]): a worker that
+    /// asks then gets its lease without waiting for the draws (with their
+    /// simplicity tests and redraws), which otherwise sat between every
+    /// request and its answer.
+    drawn: BTreeMap<u64, Perturbation>,
     next_lease: u64,
     now_ms: u64,
     stopped: bool,
@@ -124,6 +131,7 @@ impl PerturbStage {
             adaptive: false,
             round: None,
             parked: BTreeSet::new(),
+            drawn: BTreeMap::new(),
             next_lease: 0,
             now_ms: 0,
             stopped: false,
@@ -185,6 +193,15 @@ impl PerturbStage {
             attempt,
             grasps,
         } = pending;
+        let perturbations = (k_start..k_end)
+            .map(|k| {
+                self.drawn
+                    .remove(&k)
+                    .unwrap_or_else(|| model.perturbation(k))
+            })
+            .collect();
+        // Drawn ahead but now behind the issued range (a decision moved past them).
+        self.drawn = self.drawn.split_off(&self.next_k);
         let lease = self.next_lease;
         self.next_lease += 1;
         self.outstanding.insert(
@@ -206,8 +223,14 @@ impl PerturbStage {
             k_start,
             k_end,
             grasps,
-            perturbations: (k_start..k_end).map(|k| model.perturbation(k)).collect(),
+            perturbations,
         }))
+    }
+
+    /// How far ahead of `next_k` perturbations are drawn: two leases for every worker.
+    fn draw_ahead_end(&self) -> u64 {
+        let ahead = 2 * self.config.batch_size.max(1) * u64::from(self.config.workers.max(1));
+        self.limit.min(self.next_k.saturating_add(ahead))
     }
 
     /// Every perturbation of the run is issued and accounted for. Never before the model:
@@ -285,6 +308,7 @@ impl PerturbStage {
         // Leases wholly past the stop point are no longer needed.
         self.outstanding.retain(|_, l| l.k_start < k);
         self.reported.retain(|_, l| l.k_start < k);
+        self.drawn.clear();
     }
 
     /// Takes the policy's decision for its round: the perturbations up to
@@ -417,5 +441,28 @@ impl StageMachine for PerturbStage {
     /// down, because a worker may still ask after the last lease came back.
     fn is_finished(&self) -> bool {
         false
+    }
+
+    /// Draws the next perturbation not yet drawn, up to [`PerturbStage::draw_ahead_end`].
+    /// Under an adaptive policy too: a perturbation does not depend on the
+    /// grasps it will be evaluated on, only on `k`.
+    fn prepare(&mut self) -> bool {
+        if self.stopped {
+            return false;
+        }
+        let end = self.draw_ahead_end();
+        let Some((_, model)) = &self.model else {
+            return false;
+        };
+        let k = self
+            .drawn
+            .last_key_value()
+            .map_or(self.next_k, |(&k, _)| k + 1)
+            .max(self.next_k);
+        if k >= end {
+            return false;
+        }
+        self.drawn.insert(k, model.perturbation(k));
+        k + 1 < end
     }
 }

@@ -1,6 +1,8 @@
-//! The in-process runner: the four stages on threads, connected by channels,
-//! exchanging exactly the encoded bytes that the stage processes exchange
-//! over shared memory.
+//! The in-process runner: the stages on threads, connected by channels,
+//! exchanging exactly the messages that the stage processes exchange over
+//! shared memory. Each stage has a thread (under an adaptive policy the
+//! perturb and aggregate stages share one, see `Routes`); the plan loop runs
+//! on the caller's.
 //!
 //! ```text
 //!  plan --PlanRequest--> contour --ObjectModel--> perturb, workers, aggregate
@@ -12,7 +14,7 @@
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender, TryRecvError};
 use std::thread;
 use std::time::{Duration, Instant};
 
@@ -110,11 +112,21 @@ fn recorder(
 
 /// Where each stage's outputs go: the inboxes of the receivers the routing
 /// table names.
+///
+/// Under an adaptive policy the perturb and aggregate stages share one
+/// thread and inbox (`aggregate` is `None`): a decision of the aggregate then
+/// reaches the perturb stage in the same thread, so between a round's last
+/// result and the next round's first lease there are two thread hand-offs
+/// (worker to that thread, and back), not three. A `fixed` run has no such
+/// synchronisation points, and there the two stages on their own threads
+/// overlap: one thread for both made large fixed runs slower (a worker's
+/// request waited behind the fold of the results before it).
 #[derive(Clone)]
 struct Routes {
+    /// The perturb stage's inbox, and the aggregate's when they share a thread.
     perturb: Sender<Mail>,
+    aggregate: Option<Sender<Mail>>,
     workers: Vec<Sender<Mail>>,
-    aggregate: Sender<Mail>,
     plan: Sender<Mail>,
 }
 
@@ -138,27 +150,33 @@ impl Routes {
                 },
                 bytes,
             ));
-            for stage in route.receivers {
-                match stage {
-                    Stage::Perturb => perturb.push(shared.clone()),
-                    Stage::Aggregate => aggregate.push(shared.clone()),
-                    Stage::Plan => plan.push(shared.clone()),
-                    Stage::Worker => match addressee {
-                        Some(w) => {
-                            if let Some(inbox) = workers.get_mut(w as usize) {
-                                inbox.push(shared.clone());
-                            }
+            let receives = |stage| route.receivers.contains(&stage);
+            // Once into a shared inbox, whichever of its stages receive it.
+            let shared_inbox = self.aggregate.is_none() && receives(Stage::Aggregate);
+            if receives(Stage::Perturb) || shared_inbox {
+                perturb.push(shared.clone());
+            }
+            if receives(Stage::Aggregate) && !shared_inbox {
+                aggregate.push(shared.clone());
+            }
+            if receives(Stage::Plan) {
+                plan.push(shared.clone());
+            }
+            if receives(Stage::Worker) {
+                match addressee {
+                    Some(w) => {
+                        if let Some(inbox) = workers.get_mut(w as usize) {
+                            inbox.push(shared.clone());
                         }
-                        None => workers
-                            .iter_mut()
-                            .for_each(|inbox| inbox.push(shared.clone())),
-                    },
-                    Stage::Contour => {}
+                    }
+                    None => workers
+                        .iter_mut()
+                        .for_each(|inbox| inbox.push(shared.clone())),
                 }
             }
         }
         let inboxes = std::iter::once((&self.perturb, perturb))
-            .chain(std::iter::once((&self.aggregate, aggregate)))
+            .chain(self.aggregate.iter().zip(std::iter::once(aggregate)))
             .chain(std::iter::once((&self.plan, plan)))
             .chain(self.workers.iter().zip(workers));
         for (inbox, messages) in inboxes {
@@ -171,29 +189,31 @@ impl Routes {
     /// Tells every stage thread to finish now.
     fn shutdown(&self) {
         for inbox in std::iter::once(&self.perturb)
+            .chain(&self.aggregate)
             .chain(&self.workers)
-            .chain(std::iter::once(&self.aggregate))
         {
             let _ = inbox.send(Mail::Shutdown);
         }
     }
 }
 
-/// Runs one stage's loop until it finishes, is cancelled, or fails. With
-/// `clock`, the stage gets a `Tick` every [`TICK`] once it has the model, as
-/// the perturb process does, so lease timeouts mean the same in both modes.
+/// Runs the loop of one thread's stages (each message goes to those of them
+/// the routing table names) until all have finished, the run is cancelled,
+/// or one fails. With `clock`, the stages get a `Tick` every [`TICK`] once
+/// they have the model, as the perturb process does, so lease timeouts mean
+/// the same in both modes.
 ///
 /// A stage that fails wakes the plan loop at once, so the run ends with that
 /// error instead of waiting for stages that would never finish.
 fn stage_loop(
-    host: StageHost<Machine>,
+    hosts: Vec<StageHost<Machine>>,
     inbox: Receiver<Mail>,
     routes: Routes,
     cancel: Arc<AtomicBool>,
     clock: Option<DriverInputs>,
 ) -> Result<(), RunError> {
     let plan = routes.plan.clone();
-    let outcome = run_stage(host, inbox, routes, &cancel, clock);
+    let outcome = run_stages(hosts, inbox, routes, &cancel, clock);
     if outcome.is_err() {
         // Not the cancel flag: that one means the user cancelled.
         let _ = plan.send(Mail::Shutdown);
@@ -201,24 +221,64 @@ fn stage_loop(
     outcome
 }
 
-fn run_stage(
-    mut host: StageHost<Machine>,
+/// Hands `message` to every host of `hosts` that receives it and has not
+/// finished; appends what they send to `out`.
+fn deliver(
+    hosts: &mut [StageHost<Machine>],
+    message: &Message,
+    bytes: &[u8],
+    out: &mut Vec<Outgoing>,
+) -> Result<(), RunError> {
+    for host in hosts.iter_mut() {
+        let machine = host.machine();
+        if machine.is_finished()
+            || !routing::delivers(&message.event, machine.stage(), host.instance())
+        {
+            continue;
+        }
+        let stage = machine.stage().name();
+        out.extend(
+            host.deliver_message(message, bytes)
+                .map_err(|source| RunError::Stage { stage, source })?,
+        );
+    }
+    Ok(())
+}
+
+fn run_stages(
+    mut hosts: Vec<StageHost<Machine>>,
     inbox: Receiver<Mail>,
     routes: Routes,
     cancel: &AtomicBool,
     mut clock: Option<DriverInputs>,
 ) -> Result<(), RunError> {
-    let stage = host.machine().stage().name();
-    let fail = |source: HostError| RunError::Stage { stage, source };
     let mut has_model = false;
     let mut next_tick = Instant::now() + TICK;
+    // Whether a stage may have work to do ahead ([`StageHost::prepare`]): then
+    // the inbox is only looked at, not waited on.
+    let mut ahead = false;
+    let all_finished =
+        |hosts: &[StageHost<Machine>]| hosts.iter().all(|h| h.machine().is_finished());
     loop {
         let wait = match clock {
             Some(_) => next_tick.saturating_duration_since(Instant::now()),
             None => Duration::from_millis(100),
         };
-        match inbox.recv_timeout(wait) {
-            Ok(first) => {
+        let received = if ahead {
+            match inbox.try_recv() {
+                Ok(mail) => Some(mail),
+                Err(TryRecvError::Empty) => None,
+                Err(TryRecvError::Disconnected) => break,
+            }
+        } else {
+            match inbox.recv_timeout(wait) {
+                Ok(mail) => Some(mail),
+                Err(RecvTimeoutError::Timeout) => None,
+                Err(RecvTimeoutError::Disconnected) => break,
+            }
+        };
+        match received {
+            Some(first) => {
                 // Everything already waiting is handled in this turn and what
                 // it produced is sent together (see `Mail`).
                 let mut out = Vec::new();
@@ -231,13 +291,10 @@ fn run_stage(
                     for shared in messages {
                         let (message, bytes) = &*shared;
                         has_model |= matches!(message.event, Event::ObjectModel(_));
-                        out.extend(host.deliver_message(message, bytes).map_err(fail)?);
-                        if host.machine().is_finished() {
-                            end = true;
-                            break;
-                        }
+                        deliver(&mut hosts, message, bytes, &mut out)?;
                     }
-                    if end {
+                    if all_finished(&hosts) {
+                        end = true;
                         break;
                     }
                 }
@@ -245,9 +302,15 @@ fn run_stage(
                 if end {
                     break;
                 }
+                ahead = true;
             }
-            Err(RecvTimeoutError::Timeout) => {}
-            Err(RecvTimeoutError::Disconnected) => break,
+            None if ahead => {
+                ahead = false;
+                for host in hosts.iter_mut() {
+                    ahead |= host.prepare();
+                }
+            }
+            None => {}
         }
         if let Some(clock) = clock.as_mut()
             && Instant::now() >= next_tick
@@ -255,7 +318,8 @@ fn run_stage(
             next_tick = Instant::now() + TICK;
             if has_model {
                 let (message, bytes) = clock.tick();
-                let out = host.deliver_message(&message, &bytes).map_err(fail)?;
+                let mut out = Vec::new();
+                deliver(&mut hosts, &message, &bytes, &mut out)?;
                 routes.route(out);
             }
         }
@@ -263,7 +327,11 @@ fn run_stage(
             break;
         }
     }
-    host.finish().map_err(fail)?;
+    for host in hosts {
+        let stage = host.machine().stage().name();
+        host.finish()
+            .map_err(|source| RunError::Stage { stage, source })?;
+    }
     Ok(())
 }
 
@@ -324,8 +392,16 @@ pub fn run_in_process(
     let workers = config.workers.max(1);
     let run_dir = config.record_dir.as_ref().map(|d| d.join(&run_id));
 
+    // See `Routes`: an adaptive run's perturb and aggregate stages share a thread.
+    let share_thread = !request.params.policy.is_fixed();
     let (perturb_tx, perturb_rx) = mpsc::channel();
-    let (aggregate_tx, aggregate_rx) = mpsc::channel();
+    let (aggregate_tx, aggregate_rx) = match share_thread {
+        true => (None, None),
+        false => {
+            let (tx, rx) = mpsc::channel();
+            (Some(tx), Some(rx))
+        }
+    };
     let (plan_tx, plan_rx) = mpsc::channel::<Mail>();
     let mut worker_rx = Vec::new();
     let mut worker_tx = Vec::new();
@@ -336,8 +412,8 @@ pub fn run_in_process(
     }
     let routes = Routes {
         perturb: perturb_tx,
-        workers: worker_tx,
         aggregate: aggregate_tx,
+        workers: worker_tx,
         plan: plan_tx,
     };
 
@@ -424,16 +500,20 @@ pub fn run_in_process(
             {
                 let (r, s) = (routes.clone(), config.cancel.clone());
                 let clock = DriverInputs::new(&run_id, Stage::Perturb);
-                handles
-                    .push(scope.spawn(move || stage_loop(perturb, perturb_rx, r, s, Some(clock))));
-            }
-            {
-                let (r, s) = (routes.clone(), config.cancel.clone());
-                handles.push(scope.spawn(move || stage_loop(aggregate, aggregate_rx, r, s, None)));
+                let mut hosts = vec![perturb];
+                match aggregate_rx {
+                    None => hosts.push(aggregate),
+                    Some(rx) => {
+                        let (r, s) = (routes.clone(), config.cancel.clone());
+                        handles
+                            .push(scope.spawn(move || stage_loop(vec![aggregate], rx, r, s, None)));
+                    }
+                }
+                handles.push(scope.spawn(move || stage_loop(hosts, perturb_rx, r, s, Some(clock))));
             }
             for (host, rx) in worker_hosts.into_iter().zip(worker_rx) {
                 let (r, s) = (routes.clone(), config.cancel.clone());
-                handles.push(scope.spawn(move || stage_loop(host, rx, r, s, None)));
+                handles.push(scope.spawn(move || stage_loop(vec![host], rx, r, s, None)));
             }
 
             // The plan process's own loop: progress and the result.

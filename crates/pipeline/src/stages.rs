@@ -118,6 +118,10 @@ impl StageMachine for Machine {
     fn is_finished(&self) -> bool {
         self.inner().is_finished()
     }
+
+    fn prepare(&mut self) -> bool {
+        self.inner_mut().prepare()
+    }
 }
 
 impl StageHost<Machine> {

@@ -98,6 +98,41 @@ fn a_work_request_before_the_model_is_parked_and_served_when_the_model_comes() {
 }
 
 #[test]
+fn perturbations_drawn_ahead_are_the_ones_a_lease_would_have_drawn() {
+    // One stage is given every chance to draw ahead, the other none: they
+    // issue the same leases, and answer alike after a stop.
+    let (mut eager, mut eager_worker) = perturb_with_model();
+    let (mut lazy, mut lazy_worker) = perturb_with_model();
+    let mut drawn_ahead = 0;
+    while eager.prepare() {
+        drawn_ahead += 1;
+    }
+    assert!(drawn_ahead > 0, "nothing was drawn ahead");
+    let mut finished = vec![];
+    for lease in 0..2 {
+        let a = eager_worker.send(&mut eager, request_work(0, finished.clone()));
+        let b = lazy_worker.send(&mut lazy, request_work(0, finished.clone()));
+        assert_eq!(a, b, "lease {lease}");
+        finished = vec![batch(&a).lease];
+        while eager.prepare() {}
+    }
+    let stop = |stage: &mut PerturbStage| {
+        Sender::new(Stage::Aggregate).send(
+            stage,
+            Event::Stop(pushgrasp_events::Stop {
+                reason: pushgrasp_events::StopReason::RuleFired,
+                perturbations: 8,
+            }),
+        )
+    };
+    assert_eq!(stop(&mut eager), stop(&mut lazy));
+    assert!(!eager.prepare(), "nothing is drawn after the stop");
+    let a = eager_worker.send(&mut eager, request_work(0, finished.clone()));
+    let b = lazy_worker.send(&mut lazy, request_work(0, finished));
+    assert_eq!(a, b);
+}
+
+#[test]
 fn a_lease_past_its_timeout_is_issued_again_with_the_next_attempt_number() {
     let (mut perturb, mut workers) = perturb_with_model();
     let mut clock = Sender::new(Stage::Perturb);
