@@ -281,6 +281,21 @@ fn a_station_starts_answers_health_and_metrics_and_stops_without_leftovers() {
     assert_eq!(station.terminate(), 143);
 }
 
+/// A request to a station that does not run says so (exit 1) and leaves nothing in shared
+/// memory: the client made the station's domain to look for it and removes it again.
+#[test]
+fn a_request_to_no_station_says_so_and_leaves_no_shared_memory() {
+    let name = station_name("absent");
+    let out = pushgrasp(&["request", "--station", &name, "--shape", "plug"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains(&format!("no station `{name}` is running")),
+        "{stderr}"
+    );
+    assert_no_leftovers(&name);
+}
+
 #[test]
 fn an_iceoryx2_request_equals_plan_json_and_a_repeat_comes_from_the_cache() {
     let dir = temp_dir("ipc");

@@ -159,7 +159,7 @@ pub use guard::{RunLock, global_segments, guard_global_segment, restrict_global_
 pub use input::InputFd;
 pub use node::{
     CleanupStats, IpcNode, Liveness, MAX_ROLE_LEN, NODE_CREATION_LIMIT, Peer, PeerChange,
-    PeerState, PeerWatch, Role, list_peers, termination_requested,
+    PeerState, PeerWatch, Role, create_node, list_peers, termination_requested,
 };
 pub use pubsub::{Publisher, Subscriber, Topic};
 pub use waitloop::{Attached, Exit, Fired, Flow, WaitLoop, Wake};

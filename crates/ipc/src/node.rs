@@ -196,6 +196,43 @@ fn state_of(peers: &[Peer], name: &str) -> PeerState {
 /// is stuck on a planted global management segment and retries forever (see [`crate::guard`]).
 pub const NODE_CREATION_LIMIT: Duration = Duration::from_secs(10);
 
+/// Creates an iceoryx2 node of the prefix the way every pushgrasp process must: it refuses a
+/// global management segment of the prefix that another account created
+/// ([`guard_global_segment`](crate::guard_global_segment)), makes that segment owner-only
+/// before iceoryx2 opens it, creates the node within [`NODE_CREATION_LIMIT`] or until SIGINT or
+/// SIGTERM (whose handlers it installs first), and then sets any segment of the prefix still
+/// open to others to 0600 ([`restrict_global_segment`](crate::restrict_global_segment)).
+///
+/// # Errors
+/// [`IpcError::InvalidName`], [`IpcError::UnsafeRoot`], [`IpcError::ForeignFile`],
+/// [`IpcError::NodeCreationStuck`] (naming the prefix's segments),
+/// [`IpcError::NodeCreationInterrupted`] or [`IpcError::Iceoryx`].
+pub fn create_node(cfg: &IpcConfig, iox: &Config, node_name: &str) -> Result<Node<ipc::Service>> {
+    crate::guard::guard_global_segment(cfg)?;
+    let name = NodeName::new(node_name).map_err(|_| IpcError::InvalidName {
+        what: "node name",
+        value: node_name.to_owned(),
+        reason: "rejected by iceoryx2",
+    })?;
+    termination_requested();
+    let node = match create_node_bounded(name, iox, NODE_CREATION_LIMIT, termination_requested) {
+        Err(IpcError::NodeCreationStuck { node, limit, .. }) => {
+            let segments = crate::guard::global_segments(cfg).unwrap_or_default();
+            return Err(IpcError::NodeCreationStuck {
+                node,
+                limit,
+                segments: segments
+                    .iter()
+                    .map(|p| format!(": {}", p.display()))
+                    .collect(),
+            });
+        }
+        created => created?,
+    };
+    crate::guard::restrict_global_segment(cfg)?;
+    Ok(node)
+}
+
 /// Creates an iceoryx2 node on a helper thread and waits at most `limit` for it, giving up at
 /// once when `stop()` becomes true. iceoryx2's own wait on an empty global management segment
 /// has no bound and looks at no signal; a thread stuck there is left behind (it only sleeps
@@ -270,43 +307,14 @@ pub struct IpcNode {
 }
 
 impl IpcNode {
-    /// Creates the node. iceoryx2 cleans up dead nodes of the prefix on creation.
-    ///
-    /// Before, it refuses a global management segment of the prefix that another account
-    /// created ([`guard_global_segment`](crate::guard_global_segment)); after, it makes that
-    /// segment private (mode 0600, [`restrict_global_segment`](crate::restrict_global_segment)).
+    /// Creates the node with [`create_node`]. iceoryx2 cleans up dead nodes of the prefix on
+    /// creation.
     ///
     /// # Errors
-    /// [`IpcError::InvalidConfig`], [`IpcError::UnsafeRoot`], [`IpcError::ForeignFile`],
-    /// [`IpcError::NodeCreationStuck`], [`IpcError::NodeCreationInterrupted`] or
-    /// [`IpcError::Iceoryx`].
+    /// [`IpcError::InvalidConfig`], and those of [`create_node`].
     pub fn new(cfg: &IpcConfig, role: Role) -> Result<Self> {
         let iox = cfg.iceoryx_config()?;
-        crate::guard::guard_global_segment(cfg)?;
-        let name_str = role.node_name();
-        let name = NodeName::new(&name_str).map_err(|_| IpcError::InvalidName {
-            what: "node name",
-            value: name_str.clone(),
-            reason: "rejected by iceoryx2",
-        })?;
-        // The signal handlers first, so that a SIGTERM during the creation is seen.
-        termination_requested();
-        let node = match create_node_bounded(name, &iox, NODE_CREATION_LIMIT, termination_requested)
-        {
-            Err(IpcError::NodeCreationStuck { node, limit, .. }) => {
-                let segments = crate::guard::global_segments(cfg).unwrap_or_default();
-                return Err(IpcError::NodeCreationStuck {
-                    node,
-                    limit,
-                    segments: segments
-                        .iter()
-                        .map(|p| format!(": {}", p.display()))
-                        .collect(),
-                });
-            }
-            created => created?,
-        };
-        crate::guard::restrict_global_segment(cfg)?;
+        let node = create_node(cfg, &iox, &role.node_name())?;
         Ok(Self {
             node,
             cfg: cfg.clone(),

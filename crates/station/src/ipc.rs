@@ -21,7 +21,7 @@ use iceoryx2::port::client::Client;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::server::Server;
-use iceoryx2::prelude::{AllocationStrategy, Node, NodeBuilder, NodeName, ServiceName, ipc};
+use iceoryx2::prelude::{AllocationStrategy, Node, ServiceName, ipc};
 use pushgrasp_ipc::{IpcConfig, Prefix};
 
 use crate::service::{Interface, Station};
@@ -182,16 +182,11 @@ type Factory = iceoryx2::service::port_factory::request_response::PortFactory<
 >;
 
 fn node(cfg: &IpcConfig, role: &str) -> Result<Node<ipc::Service>, StationIpcError> {
-    let iox_config = cfg.iceoryx_config()?;
-    pushgrasp_ipc::guard_global_segment(cfg)?;
-    let name = NodeName::new(role).map_err(|e| iox("node name")(&e))?;
-    let node = NodeBuilder::new()
-        .name(&name)
-        .config(&iox_config)
-        .create::<ipc::Service>()
-        .map_err(|e| iox("create node")(&e))?;
-    pushgrasp_ipc::restrict_global_segment(cfg)?;
-    Ok(node)
+    Ok(pushgrasp_ipc::create_node(
+        cfg,
+        &cfg.iceoryx_config()?,
+        role,
+    )?)
 }
 
 fn service(
@@ -429,7 +424,16 @@ impl StationClient {
     pub fn connect(name: &str) -> Result<StationClient, StationIpcError> {
         let config = station_ipc_config(name)?;
         let node = node(&config, "station-client")?;
-        let factory = service(&node, name, false)?;
+        let factory = match service(&node, name, false) {
+            Ok(factory) => factory,
+            Err(no_station) => {
+                // Leave no trace of the domain this client made: without a station, nothing
+                // else lives in it (the cleanup refuses if a station started meanwhile).
+                drop(node);
+                let _ = pushgrasp_ipc::cleanup_prefix(&config);
+                return Err(no_station);
+            }
+        };
         let client = factory
             .client_builder()
             .initial_max_slice_len(REQUEST_SLICE)
