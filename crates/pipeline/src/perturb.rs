@@ -31,8 +31,8 @@ pub struct PerturbConfig {
     pub batch_size: u64,
     /// A lease held longer than this (by the `Tick` clock) is issued again.
     pub lease_timeout_ms: u64,
-    /// Workers of the run: an adaptive round is split into about this many
-    /// leases, so every worker has a share of it.
+    /// Workers of the run: an adaptive round is split into this many leases
+    /// (fewer when it is shorter), so every worker has a share of it.
     pub workers: u32,
 }
 
@@ -322,12 +322,13 @@ impl PerturbStage {
         let length = a.k_end.saturating_sub(a.k_start);
         let workers = u64::from(self.config.workers.max(1));
         self.next_k = self.next_k.max(a.k_start);
+        // One lease per worker, whatever the batch size: every further lease
+        // of a round costs a request and an answer between threads or
+        // processes, and the round ends only when its last lease is folded.
         self.round = Some(Round {
             k_end: a.k_end,
             grasps: a.grasps.clone(),
-            lease_size: length
-                .div_ceil(workers)
-                .clamp(1, self.config.batch_size.max(1)),
+            lease_size: length.div_ceil(workers).max(1),
         });
     }
 
