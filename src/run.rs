@@ -51,6 +51,7 @@ pub fn run_info(run_id: &str, params: &PlanParams, mode: &str, workers: u32) -> 
         batch_size: (params.perturbations as u64 / (4 * u64::from(workers.max(1)))).clamp(4, 32),
         lease_timeout_ms: 10_000,
         progress_every: 0,
+        leases_per_worker: 2,
     }
 }
 

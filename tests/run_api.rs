@@ -66,6 +66,7 @@ fn run_info(run_id: &str, mode: &Mode, workers: u32) -> RunInfo {
         batch_size: 4,
         lease_timeout_ms: 10_000,
         progress_every: 0,
+        leases_per_worker: 2,
     }
 }
 

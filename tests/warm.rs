@@ -71,6 +71,7 @@ fn run(run_id: &str, request: PlanRequest, workers: u32) -> Run {
         batch_size: 4,
         lease_timeout_ms: 10_000,
         progress_every: 0,
+        leases_per_worker: 2,
     };
     Run::new(info, request, workers, Mode::InProcess)
 }

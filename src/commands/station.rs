@@ -357,17 +357,33 @@ impl Planner for StationPlanner {
         let flags = parse_flags(call)?;
         let shape = load_shape(call, &flags.vision).map_err(invalid)?;
         let params = flags.planner.params_for(&shape);
-        let model = build_model_quietly(&shape, params.clone()).map_err(invalid)?;
         let mode = job.backend.mode();
         let mut info = run_info(&job.run_id, &params, job.backend.mode_name(), job.workers);
         info.lease_timeout_ms = self.lease_timeout_ms;
         let requested = params.perturbations;
-        let mut run = Run::new(info, shape.request(params), job.workers, mode);
+        let mut run = Run::new(info, shape.request(params.clone()), job.workers, mode);
         run.cancel = job.cancel.clone();
         run.record_dir = job.record_dir.clone();
         run.deadline = job.deadline;
         let start = Instant::now();
-        let finished = match job.backend.execute(&run, &mut |_: &Progress| {}) {
+        // The answer's document needs the model: it is built here while the stages plan
+        // (the contour stage builds the same one), not before them. A part it cannot be
+        // built for fails the run too, and gets the message `plan` gives.
+        let (model, executed) = std::thread::scope(|scope| {
+            let model = scope.spawn(|| build_model_quietly(&shape, params.clone()));
+            let executed = job.backend.execute(&run, &mut |_: &Progress| {});
+            (model.join(), executed)
+        });
+        let model = match model {
+            Ok(built) => built.map_err(invalid)?,
+            Err(_) => {
+                return Err(Failure {
+                    kind: ErrorKind::Failed,
+                    message: "building the object model panicked".into(),
+                });
+            }
+        };
+        let finished = match executed {
             Ok(finished) => finished,
             Err(BackendError::Run(RunFailure::Cancelled)) => {
                 return Err(Failure {

@@ -30,6 +30,19 @@ pub struct RunInfo {
     pub lease_timeout_ms: u64,
     /// The aggregate stage emits progress every this many perturbations (0: about 1%).
     pub progress_every: u64,
+    /// Work requests each worker keeps open: with 2 a worker asks for its next lease
+    /// while it evaluates one, so it never waits for a round trip to the perturb stage.
+    /// Recordings made before the field existed lack it and were made with 1.
+    #[serde(default = "RunInfo::one_lease")]
+    #[schemars(default = "RunInfo::one_lease")]
+    pub leases_per_worker: u32,
+}
+
+impl RunInfo {
+    /// What a run recorded before `leases_per_worker` existed did: one request at a time.
+    pub const fn one_lease() -> u32 {
+        1
+    }
 }
 
 /// The part to plan for, as given by the user.
@@ -471,6 +484,18 @@ macro_rules! events {
             pub(crate) fn with_body<R>(&self, f: impl FnOnce(&dyn erased::Body) -> R) -> R {
                 match self {
                     $(Event::$variant(b) => f(b),)*
+                }
+            }
+
+            /// The body of a message whose header named `schema`, as the next value of
+            /// `map`; `None` for a schema this build does not know (nothing is read).
+            pub(crate) fn next_body<'de, A: serde::de::MapAccess<'de>>(
+                schema: &str,
+                map: &mut A,
+            ) -> Result<Option<Event>, A::Error> {
+                match schema {
+                    $($name => map.next_value::<$variant>().map(|b| Some(Event::$variant(b))),)*
+                    _ => Ok(None),
                 }
             }
 

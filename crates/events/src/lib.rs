@@ -206,6 +206,58 @@ pub fn decode(bytes: &[u8]) -> Result<Message, DecodeError> {
             max: MAX_MESSAGE_BYTES,
         });
     }
+    // Every message this crate encodes reads in one pass; anything else (garbage, an
+    // unknown schema, another layout) takes the two passes that name what is wrong.
+    match ciborium::de::from_reader_with_recursion_limit::<OnePass, _>(bytes, RECURSION_LIMIT) {
+        Ok(OnePass(message)) => Ok(message),
+        Err(_) => decode_in_two_passes(bytes),
+    }
+}
+
+/// A message read in one pass: the header first, then the body with the type its schema
+/// names. Fails (for [`decode_in_two_passes`] to explain) on anything but exactly a header
+/// of this version and a known schema followed by a body.
+struct OnePass(Message);
+
+impl<'de> Deserialize<'de> for OnePass {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        deserializer.deserialize_map(OnePassVisitor)
+    }
+}
+
+struct OnePassVisitor;
+
+impl<'de> serde::de::Visitor<'de> for OnePassVisitor {
+    type Value = OnePass;
+
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str("a message: its header, then its body")
+    }
+
+    fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> Result<OnePass, A::Error> {
+        use serde::de::Error as _;
+        if map.next_key::<String>()?.as_deref() != Some("header") {
+            return Err(A::Error::custom("the header is not first"));
+        }
+        let header: Header = map.next_value()?;
+        if header.version != SCHEMA_VERSION {
+            return Err(A::Error::custom("another schema version"));
+        }
+        if map.next_key::<String>()?.as_deref() != Some("body") {
+            return Err(A::Error::custom("no body after the header"));
+        }
+        let event = Event::next_body(&header.schema, &mut map)?
+            .ok_or_else(|| A::Error::custom("unknown schema"))?;
+        if map.next_key::<serde::de::IgnoredAny>()?.is_some() {
+            return Err(A::Error::custom("more than a header and a body"));
+        }
+        Ok(OnePass(Message { header, event }))
+    }
+}
+
+/// [`decode`] of bytes that do not read in one pass: the header (which names the schema),
+/// then the whole message again with the body's type, each failure named.
+fn decode_in_two_passes(bytes: &[u8]) -> Result<Message, DecodeError> {
     let raw: WireHead = ciborium::de::from_reader_with_recursion_limit(bytes, RECURSION_LIMIT)
         .map_err(|e| DecodeError::Malformed(e.to_string()))?;
     let schema = raw.header.schema.clone();

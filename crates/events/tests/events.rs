@@ -45,6 +45,7 @@ fn samples() -> Vec<Event> {
             batch_size: 4,
             lease_timeout_ms: 10_000,
             progress_every: 0,
+            leases_per_worker: 1,
         }),
         Event::PlanRequest(PlanRequest {
             shape: ShapeInput {

@@ -13,8 +13,12 @@
 //! the aggregator's latest [`Allocation`] covers: leases never cross a
 //! round's end, each carries the round's grasp subset, and requests wait
 //! (parked) for the next decision.
+//!
+//! A worker may keep several requests open (the run's `leases_per_worker`):
+//! it then holds several leases, and parked requests are served one at a
+//! time, the worker with the most parked (the fewest leases in hand) first.
 
-use std::collections::{BTreeMap, BTreeSet, VecDeque};
+use std::collections::{BTreeMap, VecDeque};
 
 use pushgrasp_core::Perturbation;
 use pushgrasp_events::{
@@ -105,7 +109,8 @@ pub struct PerturbStage {
     /// `round`, the latest [`Allocation`].
     adaptive: bool,
     round: Option<Round>,
-    parked: BTreeSet<u32>,
+    /// Requests that wait for work or the end, per worker.
+    parked: BTreeMap<u32, u32>,
     /// Perturbations from `next_k` on, drawn ahead of their lease while the
     /// stage had nothing to do ([`StageMachine::prepare`]): a worker that
     /// asks then gets its lease without waiting for the draws (with their
@@ -130,7 +135,7 @@ impl PerturbStage {
             requeued: VecDeque::new(),
             adaptive: false,
             round: None,
-            parked: BTreeSet::new(),
+            parked: BTreeMap::new(),
             drawn: BTreeMap::new(),
             next_lease: 0,
             now_ms: 0,
@@ -332,10 +337,27 @@ impl PerturbStage {
         });
     }
 
+    /// Takes one parked request: of the worker with the most parked (it has the
+    /// fewest leases in hand), the lowest number among equals. With one request per
+    /// worker that is simply the lowest number.
+    fn unpark(&mut self) -> Option<u32> {
+        let (&worker, _) = self
+            .parked
+            .iter()
+            .max_by(|(wa, a), (wb, b)| a.cmp(b).then(wb.cmp(wa)))?;
+        match self.parked.get_mut(&worker) {
+            Some(n) if *n > 1 => *n -= 1,
+            _ => {
+                self.parked.remove(&worker);
+            }
+        }
+        Some(worker)
+    }
+
     /// Serves parked workers now that work or the end has come.
     fn serve_parked(&mut self, out: &mut Vec<Event>) {
         while !self.requeued.is_empty() || self.has_fresh_work() {
-            let Some(worker) = self.parked.pop_first() else {
+            let Some(worker) = self.unpark() else {
                 return;
             };
             if let Some(batch) = self.issue(worker) {
@@ -343,8 +365,10 @@ impl PerturbStage {
             }
         }
         if self.all_settled() {
-            for worker in std::mem::take(&mut self.parked) {
-                out.push(Event::WorkIdle(WorkIdle { worker, done: true }));
+            for (worker, requests) in std::mem::take(&mut self.parked) {
+                for _ in 0..requests {
+                    out.push(Event::WorkIdle(WorkIdle { worker, done: true }));
+                }
             }
         }
     }
@@ -388,7 +412,7 @@ impl StageMachine for PerturbStage {
                         }));
                     }
                     None => {
-                        self.parked.insert(*worker);
+                        *self.parked.entry(*worker).or_default() += 1;
                     }
                 }
                 self.serve_parked(&mut out);

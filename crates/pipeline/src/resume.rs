@@ -200,7 +200,7 @@ pub fn resume(run: &RunRecording) -> Result<Resumed, ResumeError> {
         let instance = free_instance(run, Stage::Worker, info.workers);
         let recorder = Recorder::create(&record_dir, info, Stage::Worker, Some(instance))?;
         let mut worker = StageHost::new(
-            WorkerStage::new(instance),
+            WorkerStage::new(instance, info.leases_per_worker),
             &info.run_id,
             instance,
             Some(recorder),

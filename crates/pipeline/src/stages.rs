@@ -72,7 +72,7 @@ impl Machine {
             Stage::Perturb => {
                 Machine::Perturb(PerturbStage::new(PerturbConfig::from_run_info(info)))
             }
-            Stage::Worker => Machine::Worker(WorkerStage::new(instance)),
+            Stage::Worker => Machine::Worker(WorkerStage::new(instance, info.leases_per_worker)),
             Stage::Aggregate => Machine::Aggregate(AggregateStage::new(info.progress_every)),
         }
     }

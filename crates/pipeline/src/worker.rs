@@ -1,6 +1,10 @@
 //! The worker stage: perturbation batches in, one evaluation result per
 //! perturbation out, then a request for more work. A batch with a grasp
 //! subset (an adaptive round) is evaluated on that subset only.
+//!
+//! With the run's `leases_per_worker` at 2 the worker asks twice when the model
+//! comes, so one request stays open while it evaluates: its next lease is on the
+//! way (or already there) when a batch is done.
 
 use std::time::Instant;
 
@@ -15,6 +19,8 @@ use crate::machine::{StageError, StageMachine};
 #[derive(Debug)]
 pub struct WorkerStage {
     instance: u32,
+    /// Work requests kept open (the run's `leases_per_worker`, at least 1).
+    requests_open: u32,
     model: Option<(String, pushgrasp_core::ObjectModel)>,
     scratch: Scratch,
     /// The last subset prepared: a round's leases share it.
@@ -23,9 +29,12 @@ pub struct WorkerStage {
 }
 
 impl WorkerStage {
-    pub fn new(instance: u32) -> WorkerStage {
+    /// A worker that keeps `requests_open` work requests open (1: asks again
+    /// only after each batch).
+    pub fn new(instance: u32, requests_open: u32) -> WorkerStage {
         WorkerStage {
             instance,
+            requests_open: requests_open.max(1),
             model: None,
             scratch: Scratch::default(),
             subset: None,
@@ -52,11 +61,14 @@ impl StageMachine for WorkerStage {
                     .to_model()
                     .map_err(|e| StageError::InvalidModel(e.to_string()))?;
                 self.model = Some((m.model_id.clone(), model));
-                // Ready: ask for the first batch.
-                Ok(vec![Event::WorkRequest(WorkRequest {
+                // Ready: ask for the first batch (and the next, when prefetching).
+                let ask = WorkRequest {
                     worker: self.instance,
                     finished: Vec::new(),
-                })])
+                };
+                Ok((0..self.requests_open)
+                    .map(|_| Event::WorkRequest(ask.clone()))
+                    .collect())
             }
             Event::PerturbationBatch(batch) if batch.worker == self.instance => {
                 let Some((model_id, model)) = &self.model else {

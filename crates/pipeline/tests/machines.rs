@@ -47,12 +47,17 @@ impl Sender {
     }
 }
 
-fn perturb_with_model() -> (PerturbStage, Sender) {
-    let mut stage = PerturbStage::new(PerturbConfig {
+/// A perturb stage of `workers` workers, leases of 3.
+fn perturb_stage(workers: u32) -> PerturbStage {
+    PerturbStage::new(PerturbConfig {
         batch_size: 3,
         lease_timeout_ms: TIMEOUT_MS,
-        workers: 1,
-    });
+        workers,
+    })
+}
+
+fn perturb_with_model() -> (PerturbStage, Sender) {
+    let mut stage = perturb_stage(1);
     let mut contour = Sender::new(Stage::Contour);
     let out = contour.send(&mut stage, Event::ObjectModel(model_event().1));
     assert!(out.is_empty(), "nobody asked for work yet: {out:?}");
@@ -82,11 +87,7 @@ fn requeued(out: &[Event]) -> Vec<LeaseRequeued> {
 #[test]
 fn a_work_request_before_the_model_is_parked_and_served_when_the_model_comes() {
     // Over shared memory a worker may see the model before the perturb stage does.
-    let mut stage = PerturbStage::new(PerturbConfig {
-        batch_size: 3,
-        lease_timeout_ms: TIMEOUT_MS,
-        workers: 1,
-    });
+    let mut stage = perturb_stage(1);
     let mut worker = Sender::new(Stage::Worker);
     let out = worker.send(&mut stage, request_work(0, vec![]));
     assert!(
@@ -255,7 +256,7 @@ fn a_reported_but_unfolded_lease_times_out_from_the_report() {
 /// Every perturbation's evaluation, as a worker machine produces them.
 fn evaluations(model: &ObjectModel, n: u64) -> Vec<EvalResult> {
     let core = model.to_model().unwrap();
-    let mut worker = WorkerStage::new(0);
+    let mut worker = WorkerStage::new(0, 1);
     let mut perturb = Sender::new(Stage::Perturb);
     perturb.send(&mut worker, Event::ObjectModel(model.clone()));
     let out = perturb.send(
@@ -356,12 +357,13 @@ fn an_in_process_host_that_does_not_record_sends_no_bytes() {
         host.deliver_message(&message, &bytes).unwrap()
     };
     let wire = worker(StageHost::new(
-        WorkerStage::new(0),
+        WorkerStage::new(0, 1),
         "machines-test",
         0,
         None,
     ));
-    let local = worker(StageHost::new(WorkerStage::new(0), "machines-test", 0, None).in_process());
+    let local =
+        worker(StageHost::new(WorkerStage::new(0, 1), "machines-test", 0, None).in_process());
     assert_eq!(wire.len(), 1, "the worker asks for work: {wire:?}");
     assert_eq!(local.len(), 1);
     assert!(matches!(local[0].event, Event::WorkRequest(_)));
@@ -371,4 +373,151 @@ fn an_in_process_host_that_does_not_record_sends_no_bytes() {
         pushgrasp_events::decode(&wire[0].bytes).unwrap().event,
         local[0].event
     );
+}
+
+fn progress(done: u64) -> Event {
+    Event::Progress(Progress {
+        done,
+        total: 12,
+        best: None,
+        q_star: 0.0,
+        evaluations_per_second: 0.0,
+    })
+}
+
+fn idle_workers(out: &[Event]) -> Vec<u32> {
+    out.iter()
+        .filter_map(|e| match e {
+            Event::WorkIdle(i) if i.done => Some(i.worker),
+            _ => None,
+        })
+        .collect()
+}
+
+/// A perturb stage with the model whose worker 0 asked twice: it holds two leases.
+fn two_leases_in_hand() -> (PerturbStage, Sender, PerturbationBatch, PerturbationBatch) {
+    let (mut perturb, mut workers) = perturb_with_model();
+    let a = batch(&workers.send(&mut perturb, request_work(0, vec![]))).clone();
+    let b = batch(&workers.send(&mut perturb, request_work(0, vec![]))).clone();
+    (perturb, workers, a, b)
+}
+
+#[test]
+fn a_worker_that_keeps_two_requests_open_asks_twice_for_its_first_leases() {
+    let (_, model) = model_event();
+    let mut worker = WorkerStage::new(0, 2);
+    let out = Sender::new(Stage::Contour).send(&mut worker, Event::ObjectModel(model));
+    assert_eq!(
+        out,
+        vec![request_work(0, vec![]), request_work(0, vec![])],
+        "two requests open"
+    );
+}
+
+#[test]
+fn two_open_requests_per_worker_hold_two_leases_and_a_lost_worker_has_all_three_kinds_requeued() {
+    let (mut perturb, mut workers, a, b) = two_leases_in_hand();
+    let mut driver = Sender::new(Stage::Perturb);
+    assert_eq!((a.worker, b.worker), (0, 0));
+    assert_eq!((a.k_start, b.k_start), (0, 3));
+    assert_eq!(perturb.outstanding(), 2);
+    // It reports a (unfolded) and gets c while still holding b.
+    let c = batch(&workers.send(&mut perturb, request_work(0, vec![a.lease]))).clone();
+    assert_eq!(perturb.outstanding(), 2);
+    let out = driver.send(&mut perturb, Event::WorkerLost(WorkerLost { worker: 0 }));
+    let mut leases: Vec<u64> = requeued(&out).iter().map(|l| l.lease).collect();
+    leases.sort();
+    assert_eq!(leases, vec![a.lease, b.lease, c.lease], "{out:?}");
+    assert_eq!(perturb.outstanding(), 0);
+    // The replacement's requests get every requeued range back, at attempt 1.
+    let mut again: Vec<(u64, u32)> = (0..3)
+        .map(|_| {
+            let b = batch(&workers.send(&mut perturb, request_work(0, vec![]))).clone();
+            (b.k_start, b.attempt)
+        })
+        .collect();
+    again.sort();
+    assert_eq!(again, vec![(a.k_start, 1), (b.k_start, 1), (c.k_start, 1)]);
+}
+
+#[test]
+fn both_leases_of_a_worker_with_two_requests_open_time_out() {
+    let (mut perturb, mut workers, a, b) = two_leases_in_hand();
+    let mut clock = Sender::new(Stage::Perturb);
+    let out = clock.send(
+        &mut perturb,
+        Event::Tick(Tick {
+            now_ms: TIMEOUT_MS + 1,
+        }),
+    );
+    let lost = requeued(&out);
+    let mut leases: Vec<u64> = lost.iter().map(|l| l.lease).collect();
+    leases.sort();
+    assert_eq!(leases, vec![a.lease, b.lease], "{out:?}");
+    assert!(lost.iter().all(|l| l.reason == RequeueReason::Timeout));
+    let again = batch(&workers.send(&mut perturb, request_work(1, vec![]))).clone();
+    assert_eq!((again.k_start, again.attempt), (a.k_start, 1));
+}
+
+#[test]
+fn parked_requests_are_served_one_per_worker_in_turn_and_each_gets_its_done_answer() {
+    let mut perturb = perturb_stage(2);
+    let mut workers = Sender::new(Stage::Worker);
+    // Both workers ask twice before the model: four parked requests.
+    for worker in [0, 1, 0, 1] {
+        let out = workers.send(&mut perturb, request_work(worker, vec![]));
+        assert!(out.is_empty(), "{out:?}");
+    }
+    // 12 perturbations in leases of 3: one lease each, then one more each.
+    let out = Sender::new(Stage::Contour).send(&mut perturb, Event::ObjectModel(model_event().1));
+    let issued: Vec<(u32, u64)> = out
+        .iter()
+        .filter_map(|e| match e {
+            Event::PerturbationBatch(b) => Some((b.worker, b.k_start)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(issued, vec![(0, 0), (1, 3), (0, 6), (1, 9)], "{out:?}");
+    // Every lease reported: the requests park until the aggregator has folded them all.
+    for (worker, lease) in [(0, 0), (1, 1), (0, 2), (1, 3)] {
+        let out = workers.send(&mut perturb, request_work(worker, vec![lease]));
+        assert!(out.is_empty(), "{out:?}");
+    }
+    let out = Sender::new(Stage::Aggregate).send(&mut perturb, progress(12));
+    let mut done = idle_workers(&out);
+    done.sort();
+    assert_eq!(
+        done,
+        vec![0, 0, 1, 1],
+        "one answer per open request: {out:?}"
+    );
+    assert!(perturb.is_drained());
+}
+
+#[test]
+fn a_worker_with_both_requests_parked_is_served_before_one_that_holds_a_lease() {
+    let (mut perturb, mut workers) = perturb_with_model();
+    let mut driver = Sender::new(Stage::Perturb);
+    // Worker 2 takes every lease; worker 0 parks one request (as if it held a lease),
+    // worker 1 parks both of its requests (it has nothing in hand).
+    for _ in 0..4 {
+        batch(&workers.send(&mut perturb, request_work(2, vec![])));
+    }
+    for worker in [0, 1, 1] {
+        assert!(
+            workers
+                .send(&mut perturb, request_work(worker, vec![]))
+                .is_empty()
+        );
+    }
+    // Worker 2 is lost: its leases come back and go to worker 1 first, then in turn.
+    let out = driver.send(&mut perturb, Event::WorkerLost(WorkerLost { worker: 2 }));
+    let issued: Vec<u32> = out
+        .iter()
+        .filter_map(|e| match e {
+            Event::PerturbationBatch(b) => Some(b.worker),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(issued, vec![1, 0, 1], "{out:?}");
 }

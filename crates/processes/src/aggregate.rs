@@ -104,15 +104,22 @@ fn one_run(
         Some(TICK),
     )?;
     let mut has_model = false;
+    // Every control message wakes every stage and the plan process: the messages of
+    // one pass (progress, stop and result at the end) wake them once.
     let publish = |out: Vec<pushgrasp_pipeline::Outgoing>| -> Result<(), ProcessError> {
+        let mut unrung = false;
         for out in out {
             if routing::route(&out.event).channel != Channel::Control {
                 continue;
             }
-            match control.send(&out.bytes) {
-                Ok(_) | Err(IpcError::NoSubscriber { .. }) => {}
+            match control.send_unrung(&out.bytes) {
+                Ok(_) => unrung = true,
+                Err(IpcError::NoSubscriber { .. }) => {}
                 Err(e) => return Err(e.into()),
             }
+        }
+        if unrung {
+            control.ring()?;
         }
         Ok(())
     };

@@ -3,7 +3,7 @@
 //! tick the process feeds the stage a clock reading (lease timeouts) and
 //! tells it about workers whose node died, so their leases are requeued.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 
 use pushgrasp_events::{Event, Stage, WorkerLost, decode};
 use pushgrasp_ipc::{ClientId, IpcError, IpcNode, Role, WaitLoop, Wake, WorkRequest};
@@ -23,6 +23,9 @@ enum Source {
     Control,
     Commands,
 }
+
+/// Each worker's requests waiting for an answer, oldest first.
+type Waiting = BTreeMap<u32, VecDeque<WorkRequest>>;
 
 /// The process's node and ports, open for as long as it lives.
 struct Ports {
@@ -89,9 +92,10 @@ fn one_run(
     host.deliver_message(message, bytes)?;
     let mut local = DriverInputs::new(&info.run_id, Stage::Perturb);
     let mut deps = Dependencies::new([Role::Plan, Role::Aggregate]);
-    // Which worker each client is, and each worker's request waiting for an answer.
+    // Which worker each client is, and each worker's requests waiting for an answer,
+    // oldest first (a worker may keep more than one open: the run's leases_per_worker).
     let mut workers: BTreeMap<ClientId, u32> = BTreeMap::new();
-    let mut waiting: BTreeMap<u32, WorkRequest> = BTreeMap::new();
+    let mut waiting: Waiting = BTreeMap::new();
     let mut has_model = false;
 
     let wait = WaitLoop::new()?;
@@ -105,9 +109,7 @@ fn one_run(
         Some(TICK),
     )?;
     // Answers the waiting request of each batch's or idle reply's worker; publishes requeues.
-    let dispatch = |out: Vec<Outgoing>,
-                    waiting: &mut BTreeMap<u32, WorkRequest>|
-     -> Result<(), ProcessError> {
+    let dispatch = |out: Vec<Outgoing>, waiting: &mut Waiting| -> Result<(), ProcessError> {
         for o in out {
             match routing::route(&o.event).channel {
                 Channel::Results => {
@@ -125,7 +127,7 @@ fn one_run(
             let Some(worker) = routing::addressee(&o.event) else {
                 continue;
             };
-            if let Some(request) = waiting.remove(&worker) {
+            if let Some(request) = waiting.get_mut(&worker).and_then(VecDeque::pop_front) {
                 // A worker that went away meanwhile is noticed on the next tick.
                 server.respond(request, &o.bytes)?;
             }
@@ -159,16 +161,19 @@ fn one_run(
                 .collect();
             for (client, worker) in lost {
                 workers.remove(&client);
-                if waiting.get(&worker).is_some_and(|r| r.client() == client) {
-                    waiting.remove(&worker);
+                if let Some(queue) = waiting.get_mut(&worker) {
+                    queue.retain(|r| r.client() != client);
                 }
                 let (m, b) = local.message(Event::WorkerLost(WorkerLost { worker }));
                 let out = deliver(&mut host, Some(&m), &b)?;
                 dispatch(out, &mut waiting)?;
                 // A worker started again under the same number may already be waiting: the
-                // loss made the stage forget it, so its request is handed over once more.
-                if let Some(request) = waiting.get(&worker) {
-                    let bytes = request.payload().to_vec();
+                // loss made the stage forget it, so its requests are handed over once more.
+                let again: Vec<Vec<u8>> = waiting
+                    .get(&worker)
+                    .map(|queue| queue.iter().map(|r| r.payload().to_vec()).collect())
+                    .unwrap_or_default();
+                for bytes in again {
                     if let Some(m) = accept(&mut host, &bytes)? {
                         let out = deliver(&mut host, Some(&m), &bytes)?;
                         dispatch(out, &mut waiting)?;
@@ -210,7 +215,11 @@ fn one_run(
                 continue;
             };
             workers.insert(request.client(), w.worker);
-            waiting.insert(w.worker, request);
+            let queue = waiting.entry(w.worker).or_default();
+            // A request of another process under the same number (a worker started
+            // again) displaces its predecessor's: that one will not read the answer.
+            queue.retain(|r| r.client() == request.client());
+            queue.push_back(request);
             let out = deliver(&mut host, Some(&m), &bytes)?;
             dispatch(out, &mut waiting)?;
         }

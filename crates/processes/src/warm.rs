@@ -602,7 +602,17 @@ impl WarmSupervisor {
             .into_iter()
             .map(|k| (k, begin_of(k, None)))
             .collect();
-        for c in &mut self.generation.children {
+        // The contour stage first: the model it builds is what every other stage waits
+        // for; then the work server, the workers and the aggregator (the last to need it).
+        let mut order: Vec<usize> = (0..self.generation.children.len()).collect();
+        order.sort_by_key(|&i| match self.generation.children[i].kind {
+            StageKind::Contour => 0,
+            StageKind::Perturb => 1,
+            StageKind::Worker(_) => 2,
+            StageKind::Aggregate => 3,
+        });
+        for i in order {
+            let c = &mut self.generation.children[i];
             if let Some((_, frames)) = begins.iter().find(|(k, _)| *k == c.kind) {
                 // A process that cannot take it is dead: noticed on the first tick.
                 c.in_run = c.send(frames);

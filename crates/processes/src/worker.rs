@@ -4,7 +4,7 @@
 //! rather than blocking forever.
 
 use std::collections::VecDeque;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use pushgrasp_events::{Event, Stage, decode};
 use pushgrasp_ipc::{IpcError, IpcNode, PendingWork, Role, WaitLoop, Wake};
@@ -113,23 +113,17 @@ fn one_run(
         input.as_ref().map(|fd| (Source::Commands, fd)),
         Some(TICK),
     )?;
-    // The request in flight (with its bytes, to ask again if the server drops it).
-    let mut pending: Option<(PendingWork, Vec<u8>)> = None;
-    let mut unrequested: Option<Vec<u8>> = None;
-    let mut server_missing_since: Option<std::time::Instant> = None;
-    // Results not yet accepted by the aggregator, oldest first.
-    let mut unsent: VecDeque<Vec<u8>> = VecDeque::new();
-    let mut stuck_since: Option<std::time::Instant> = None;
+    let mut lane = Lane::default();
     let mut has_model = false;
     // The plan result is out: every result of ours has been folded.
     let mut decided = false;
 
     let result = loop {
         // While the work server is not there yet, look again soon rather than at the next tick.
-        let sleep = if unrequested.is_some() {
-            RETRY_SLEEP
-        } else {
+        let sleep = if lane.unrequested.is_empty() {
             MAX_SLEEP
+        } else {
+            RETRY_SLEEP
         };
         let fired = match attached.wait(sleep)? {
             Wake::Terminate => break Ok(RunEnd::Terminated),
@@ -167,50 +161,108 @@ fn one_run(
                 decided |= matches!(m.event, Event::PlanResult(_));
             }
         }
-        if let Some((p, _)) = &pending {
-            match p.try_take() {
-                Ok(Some(reply)) => {
-                    pending = None;
-                    server_missing_since = None;
-                    outgoing.extend(deliver(&mut host, None, &reply)?);
+        // One answer at a time: its results and the next request go out before the
+        // next batch is evaluated, so the perturb stage is never left without a request.
+        let served = loop {
+            let reply = match lane.take_reply() {
+                Ok(reply) => reply,
+                Err(e) => break Err(e),
+            };
+            if let Some(bytes) = &reply {
+                outgoing.extend(deliver(&mut host, None, bytes)?);
+            }
+            for o in outgoing.drain(..) {
+                match routing::route(&o.event).channel {
+                    Channel::Results => lane.unsent.push_back(o.bytes),
+                    Channel::Work => lane.unrequested.push_back(o.bytes),
+                    _ => {}
                 }
-                Ok(None) => {}
-                // The server went away with our request: ask again (a late or
-                // restarted perturb stage) unless it stays away.
+            }
+            if let Err(e) = lane.request(work).and_then(|()| lane.publish(results)) {
+                break Err(e);
+            }
+            if reply.is_none() {
+                break Ok(());
+            }
+        };
+        if let Err(e) = served {
+            break Err(e);
+        }
+        // Published results live in this process's shared memory until the
+        // aggregator has read them: stay (idle) until the run is decided.
+        // A warm worker stays in the run until the supervisor ends it.
+        if decided && lane.unsent.is_empty() && !warm {
+            break Ok(RunEnd::Done);
+        }
+    };
+    host.finish()?;
+    result
+}
+
+/// A worker's traffic with the perturb and aggregate stages during a run.
+#[derive(Default)]
+struct Lane {
+    /// Requests in flight, oldest first (with their bytes, to ask again if the server
+    /// drops one). More than one when the run keeps several leases per worker.
+    pending: VecDeque<(PendingWork, Vec<u8>)>,
+    /// Requests still to send.
+    unrequested: VecDeque<Vec<u8>>,
+    server_missing_since: Option<Instant>,
+    /// Results not yet accepted by the aggregator, oldest first.
+    unsent: VecDeque<Vec<u8>>,
+    stuck_since: Option<Instant>,
+}
+
+impl Lane {
+    /// The first answer that has come to a request in flight, if any. A request the
+    /// server dropped (a late or restarted perturb stage) is asked again.
+    fn take_reply(&mut self) -> Result<Option<Vec<u8>>, ProcessError> {
+        let mut i = 0;
+        while i < self.pending.len() {
+            match self.pending[i].0.try_take() {
+                Ok(Some(reply)) => {
+                    self.pending.remove(i);
+                    self.server_missing_since = None;
+                    return Ok(Some(reply));
+                }
+                Ok(None) => i += 1,
                 Err(IpcError::ServerGone { .. }) => {
-                    if let Some((_, request)) = pending.take() {
-                        unrequested = Some(request);
+                    if let Some((_, request)) = self.pending.remove(i) {
+                        self.unrequested.push_back(request);
                     }
                 }
-                Err(e) => break Err(e.into()),
+                Err(e) => return Err(e.into()),
             }
         }
-        for o in outgoing {
-            match routing::route(&o.event).channel {
-                Channel::Results => unsent.push_back(o.bytes),
-                // At most one request in flight: the stage asks again after each batch.
-                Channel::Work => unrequested = Some(o.bytes),
-                _ => {}
-            }
-        }
-        if let Some(request) = unrequested.take() {
+        Ok(None)
+    }
+
+    /// Sends the requests still to send, unless no work server is there (yet).
+    fn request(&mut self, work: &pushgrasp_ipc::WorkClient) -> Result<(), ProcessError> {
+        while let Some(request) = self.unrequested.pop_front() {
             match work.request(&request) {
-                Ok(p) => pending = Some((p, request)),
+                Ok(p) => self.pending.push_back((p, request)),
                 // Not (or no longer) served: the perturb stage may still be starting.
                 Err(IpcError::NoServer { .. }) => {
-                    let since = *server_missing_since.get_or_insert_with(std::time::Instant::now);
+                    let since = *self.server_missing_since.get_or_insert_with(Instant::now);
                     if since.elapsed() > NO_SERVER_LIMIT {
-                        break Err(ProcessError::PeerDied("perturb".into()));
+                        return Err(ProcessError::PeerDied("perturb".into()));
                     }
-                    unrequested = Some(request);
+                    self.unrequested.push_front(request);
+                    return Ok(());
                 }
-                Err(e) => break Err(e.into()),
+                Err(e) => return Err(e.into()),
             }
         }
-        // A batch's results wake the aggregator once, not once per result.
+        Ok(())
+    }
+
+    /// Publishes the results the aggregator has room for; a batch's results wake it
+    /// once, not once per result.
+    fn publish(&mut self, results: &pushgrasp_ipc::Publisher) -> Result<(), ProcessError> {
         let mut unrung = 0;
         let sent = loop {
-            let Some(bytes) = unsent.front() else {
+            let Some(bytes) = self.unsent.front() else {
                 break Ok(());
             };
             if unrung == RING_EVERY {
@@ -219,12 +271,12 @@ fn one_run(
             }
             match results.send_unrung(bytes) {
                 Ok(_) => {
-                    unsent.pop_front();
-                    stuck_since = None;
+                    self.unsent.pop_front();
+                    self.stuck_since = None;
                     unrung += 1;
                 }
                 Err(IpcError::Backpressure { .. } | IpcError::NoSubscriber { .. }) => {
-                    let since = *stuck_since.get_or_insert_with(std::time::Instant::now);
+                    let since = *self.stuck_since.get_or_insert_with(Instant::now);
                     if since.elapsed() > GIVE_UP_AFTER {
                         break Err(ProcessError::Failed(format!(
                             "the aggregator has not taken results for {} s",
@@ -239,16 +291,6 @@ fn one_run(
         if unrung > 0 {
             results.ring()?;
         }
-        if let Err(e) = sent {
-            break Err(e);
-        }
-        // Published results live in this process's shared memory until the
-        // aggregator has read them: stay (idle) until the run is decided.
-        // A warm worker stays in the run until the supervisor ends it.
-        if decided && unsent.is_empty() && !warm {
-            break Ok(RunEnd::Done);
-        }
-    };
-    host.finish()?;
-    result
+        sent
+    }
 }

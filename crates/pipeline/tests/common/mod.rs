@@ -54,6 +54,7 @@ pub fn config(
             batch_size: 3,
             lease_timeout_ms: 10_000,
             progress_every: 0,
+            leases_per_worker: 1,
         },
         workers,
         record_dir: record.map(|p| p.to_path_buf()),
