@@ -2,7 +2,7 @@
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::{File, OpenOptions};
-use std::io::BufWriter;
+use std::io::{BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -121,6 +121,11 @@ pub(crate) fn mcap_options(
         Compression::None => None,
     };
     mcap::WriteOptions::new()
+        // Chunks are built in one buffer reused from chunk to chunk and written
+        // whole, instead of being written as they grow and then patched (a seek
+        // back to the chunk header and forward again, each a flush and a system
+        // call). The bytes of the file are the same.
+        .disable_seeking(true)
         .compression(compression)
         // The default is one zstd worker per physical CPU: on our 2-core machines that halves
         // throughput on compressible data and competes with the pipeline.
@@ -129,6 +134,55 @@ pub(crate) fn mcap_options(
         .chunk_size(Some(chunk_size.max(1)))
         .library(library)
         .profile(profile)
+}
+
+/// A buffered file that knows its own position. The mcap writer asks for the
+/// position of nearly every record it indexes; through a plain
+/// `BufWriter<File>` each question flushed the buffer and was an `lseek`
+/// system call (a recorded in-process run made about 330 of them, and 220
+/// writes, for well under 4 MB).
+struct FileSink {
+    file: BufWriter<File>,
+    position: u64,
+}
+
+impl FileSink {
+    /// A sink writing at `file`'s current position, buffering `capacity` bytes.
+    fn new(mut file: File, capacity: usize) -> std::io::Result<FileSink> {
+        let position = file.stream_position()?;
+        Ok(FileSink {
+            file: BufWriter::with_capacity(capacity, file),
+            position,
+        })
+    }
+
+    /// Flushes the buffer and returns the file.
+    fn into_file(self) -> std::io::Result<File> {
+        self.file.into_inner().map_err(|e| e.into_error())
+    }
+}
+
+impl Write for FileSink {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let written = self.file.write(buf)?;
+        self.position += written as u64;
+        Ok(written)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.file.flush()
+    }
+}
+
+impl Seek for FileSink {
+    fn seek(&mut self, to: SeekFrom) -> std::io::Result<u64> {
+        self.position = self.file.seek(to)?;
+        Ok(self.position)
+    }
+
+    fn stream_position(&mut self) -> std::io::Result<u64> {
+        Ok(self.position)
+    }
 }
 
 /// Handle of a schema registered with [`LogWriter::add_schema`]. Never id 0.
@@ -220,7 +274,7 @@ struct ChannelState {
 /// # Ok::<(), Box<dyn std::error::Error>>(())
 /// ```
 pub struct LogWriter {
-    inner: Option<mcap::Writer<BufWriter<File>>>,
+    inner: Option<mcap::Writer<FileSink>>,
     path: PathBuf,
     stage: String,
     sync_file: Option<File>,
@@ -291,7 +345,7 @@ impl LogWriter {
             library,
             options.profile.clone(),
         )
-        .create(BufWriter::with_capacity(128 * 1024, file))?;
+        .create(FileSink::new(file, 128 * 1024).map_err(io_err(&path))?)?;
         // Metadata closes the open chunk, so it goes first: before any schema or channel.
         inner.write_metadata(&Metadata {
             name: RUN_INFO.to_owned(),
@@ -332,7 +386,7 @@ impl LogWriter {
         self.messages
     }
 
-    fn inner(&mut self) -> Result<&mut mcap::Writer<BufWriter<File>>> {
+    fn inner(&mut self) -> Result<&mut mcap::Writer<FileSink>> {
         self.inner.as_mut().ok_or(Error::WriterClosed)
     }
 
@@ -482,10 +536,7 @@ impl LogWriter {
     pub fn finish(mut self) -> Result<WriteSummary> {
         let mut inner = self.inner.take().ok_or(Error::WriterClosed)?;
         let summary = inner.finish()?;
-        let file = inner.into_inner().into_inner().map_err(|e| Error::Io {
-            path: self.path.clone(),
-            source: e.into_error(),
-        })?;
+        let file = inner.into_inner().into_file().map_err(io_err(&self.path))?;
         if self.options.sync_interval.is_some() {
             file.sync_all().map_err(io_err(&self.path))?;
         }

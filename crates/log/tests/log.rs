@@ -257,19 +257,19 @@ fn a_killed_writer_keeps_everything_up_to_its_last_flush() {
     }
     f.writer.flush().unwrap();
     let flushed = f.written.clone();
+    let flushed_len = std::fs::metadata(&path).unwrap().len();
     for i in 120..130 {
         f.write(i, 200); // still in the open chunk: lost
     }
     std::mem::forget(f.writer); // like SIGKILL: no Drop, no finish
+    // The open chunk is built in memory: none of it reached the file.
+    assert_eq!(std::fs::metadata(&path).unwrap().len(), flushed_len);
     let log = read(&path).unwrap();
     let r = recovery(&log.status);
     assert_same(&log.messages, &flushed);
     assert_eq!(r.messages, 120);
-    // The next chunk's header (with its placeholder length) reached the file as soon as
-    // that chunk was opened: mcap's writer asks the BufWriter for its position, which
-    // flushes it.
-    let stop = r.stopped_by.as_ref().unwrap();
-    assert_eq!(stop.kind, ProblemKind::OpenChunk, "{r}");
+    assert!(r.stopped_by.is_none(), "{r}");
+    assert_eq!(r.unreadable_bytes, 0);
     assert_eq!(log.run_info(), Some(&run_info()));
 
     // Killed right after a flush, before any further message: the file just stops.
@@ -295,24 +295,48 @@ fn a_killed_writer_keeps_everything_up_to_its_last_flush() {
 
 #[test]
 fn an_open_chunk_on_disk_is_reported_and_skipped() {
+    // This crate's writer keeps an open chunk in memory, but mcap's seeking writer (like
+    // other libraries' writers) puts it in the file as it grows, behind a placeholder
+    // length: reading stops there.
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("w.mcap");
-    let mut f = Fixture::new(&path, manual_flush_options(64 * 1024 * 1024));
-    for i in 0..30 {
-        f.write(i, 1000);
-    }
-    f.writer.flush().unwrap();
-    let flushed = f.written.clone();
-    // About 1 MB of poorly compressible messages without a flush: the writer's buffer spills
-    // the open chunk (with its placeholder length) to the file.
-    for i in 30..1000 {
-        f.write(i, 1000);
+    let file = std::fs::File::create(&path).unwrap();
+    let mut w = mcap::WriteOptions::new()
+        .compression(None)
+        .chunk_size(Some(64 * 1024 * 1024))
+        .create(std::io::BufWriter::new(file))
+        .unwrap();
+    let schema = w
+        .add_schema("pushgrasp.EvalResult", "jsonschema", RESULT_SCHEMA)
+        .unwrap();
+    let channel = w
+        .add_channel(schema, "/worker/results", "cbor", &BTreeMap::new())
+        .unwrap();
+    let mut flushed = Vec::new();
+    // 30 messages and a flush, then about 1 MB more, which spills the open chunk.
+    for i in 0..1000u32 {
+        let data = payload(0, i as usize, 1000);
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: i + 1,
+            log_time: u64::from(i),
+            publish_time: u64::from(i),
+        };
+        w.write_to_known_channel(&header, &data).unwrap();
+        if i < 30 {
+            flushed.push(data);
+        }
+        if i == 29 {
+            w.flush().unwrap();
+        }
     }
     let on_disk = std::fs::read(&path).unwrap();
-    std::mem::forget(f.writer);
+    std::mem::forget(w);
     let log = read_bytes(&on_disk).unwrap();
     let r = recovery(&log.status);
-    assert_same(&log.messages, &flushed);
+    let read: Vec<&[u8]> = log.messages.iter().map(|m| &m.data[..]).collect();
+    let expected: Vec<&[u8]> = flushed.iter().map(|d| &d[..]).collect();
+    assert_eq!(read, expected);
     let stop = r.stopped_by.as_ref().unwrap();
     assert_eq!(stop.kind, ProblemKind::OpenChunk, "{r}");
     assert_eq!(r.unreadable_bytes, on_disk.len() as u64 - stop.offset);

@@ -7,6 +7,8 @@
 //! Open it in Foxglove's 3D panel, viewed from above: the polygon's x and y
 //! are the scene's x and y (z = 0) in frame `world`.
 
+use std::collections::BTreeMap;
+
 use pushgrasp_core::{ObjectModel, Perturbation, PlanReport, Point};
 use serde::Serialize;
 use serde::ser::{SerializeSeq, Serializer};
@@ -41,12 +43,12 @@ const LINE_LIST: u8 = 2;
 /// Entities (ids `pushgrasp/...`): `part` (the nominal outline as a
 /// `LINE_LOOP`, the centre of mass as a cross with its one-sigma circle),
 /// `perturbations` (one faint `LINE_LOOP` per given perturbation),
-/// `approaches` (one `LINE_LIST` with a segment per candidate, from the
-/// contact point outward, length `Q / Q* * 0.25 D_max` and coloured by `Q`
-/// through per-point `colors`, or through `color` alone when every candidate
-/// has the same colour; only with a report: with `report = None` the
-/// approach lines, and this entity, are omitted entirely, so a start-of-run
-/// scene holds just the part and its perturbations), `gstar` (jaw 1 flush
+/// `approaches` (a segment per candidate, from the contact point outward,
+/// length `Q / Q* * 0.25 D_max`, in one `LINE_LIST` per distinct `Q`, lowest
+/// first, coloured by that `Q` through its `color`; only with a report: with
+/// `report = None` the approach lines, and this entity, are omitted
+/// entirely, so a start-of-run scene holds just the part and its
+/// perturbations), `gstar` (jaw 1 flush
 /// and jaw 2 at contact as `LINE_LOOP`s, its approach line and a `Q*` label;
 /// only with a report that has a `g*`) and `labels` (a summary text above
 /// the part).
@@ -221,31 +223,29 @@ fn scene_update(
     let grasps = model.candidates.grasps();
     let mut summary = format!("|G| = {}", grasps.len());
     if let Some(report) = report {
-        // Approach lines: one LINE_LIST, a segment per candidate.
-        let mut points = Vec::with_capacity(2 * grasps.len());
-        let mut colours = Vec::with_capacity(2 * grasps.len());
+        // Approach lines: a LINE_LIST per value of Q (at most N + 1 of them),
+        // a segment per candidate, each list in the colour of its Q. Per-point
+        // colours would repeat one colour for both ends of every segment:
+        // they were half the bytes of a scene and of the time to write it.
+        let mut by_q: BTreeMap<u64, LinePrimitive> = BTreeMap::new();
         for g in grasps {
             let q = report.grasps.get(g.index).map_or(0.0, |x| x.q);
             let (a, b) = approach_segment(g.point, g.direction, q, report.q_star, max_len, tick);
-            let c = if q > 0.0 {
-                q_color(q)
-            } else {
-                Rgb::from_u8(0x8b, 0x95, 0xa1)
-            };
-            let c = Color::new(c, 1.0);
-            points.extend([ctx.point(a), ctx.point(b)]);
-            colours.extend([c, c]);
-        }
-        let mut approach = ctx.line(LINE_LIST, &[], fixed::MUTED, 1.0, 2.0);
-        approach.points = points;
-        match colours.first() {
-            // One colour for all: no per-point colours needed.
-            Some(&first) if colours.iter().all(|c| *c == first) => approach.color = first,
-            _ => approach.colors = colours,
+            // Q is never negative, so the order of the bits is the order of the values.
+            let key = if q > 0.0 { q.to_bits() } else { 0 };
+            let line = by_q.entry(key).or_insert_with(|| {
+                let c = if q > 0.0 {
+                    q_color(q)
+                } else {
+                    Rgb::from_u8(0x8b, 0x95, 0xa1)
+                };
+                ctx.line(LINE_LIST, &[], c, 1.0, 2.0)
+            });
+            line.points.extend([ctx.point(a), ctx.point(b)]);
         }
         entities.push(ctx.entity(
             "pushgrasp/approaches",
-            vec![approach],
+            by_q.into_values().collect(),
             vec![],
             vec![kv("candidates", grasps.len().to_string())],
         ));

@@ -86,11 +86,20 @@ fn a_plan_scene_validates_and_has_every_entity() {
     assert_eq!(faint.len(), 12);
     assert!(faint.iter().all(|l| l["color"]["a"].as_f64() < Some(0.5)));
 
-    let approaches = &entity(&message, "pushgrasp/approaches")["lines"][0];
-    assert_eq!(approaches["type"], 2, "approach lines are a LINE_LIST");
-    let n = model.candidates.len();
-    assert_eq!(approaches["points"].as_array().map(Vec::len), Some(2 * n));
-    assert_eq!(approaches["colors"].as_array().map(Vec::len), Some(2 * n));
+    let approaches = entity(&message, "pushgrasp/approaches")["lines"]
+        .as_array()
+        .expect("lines");
+    let mut points = 0;
+    for line in approaches {
+        assert_eq!(line["type"], 2, "approach lines are LINE_LISTs");
+        assert_eq!(line["colors"], Value::Array(vec![]), "one colour a list");
+        points += line["points"].as_array().map_or(0, Vec::len);
+    }
+    assert_eq!(
+        points,
+        2 * model.candidates.len(),
+        "a segment per candidate"
+    );
 
     let gstar = entity(&message, "pushgrasp/gstar");
     assert_eq!(
@@ -205,18 +214,30 @@ fn the_json_bytes_are_the_value_message() {
 fn approach_colours_follow_q() {
     let (model, report) = planned("l_bracket", 20);
     let message = foxglove_scene_update(&model, Some(&report), &[], 0, 1.0);
-    let line = &entity(&message, "pushgrasp/approaches")["lines"][0];
-    let colors = line["colors"].as_array().expect("colors");
+    let lines = entity(&message, "pushgrasp/approaches")["lines"]
+        .as_array()
+        .expect("lines");
     let best = report.best.expect("a g*");
     let max_q = report.grasps.iter().map(|g| g.q).fold(0.0, f64::max);
     assert_eq!(max_q, report.grasps[best].q);
-    // Each segment is one colour; the best candidate's colour is the top of
-    // the Q ramp at Q*.
-    for pair in colors.chunks(2) {
-        assert_eq!(pair[0], pair[1]);
+    // A list per distinct Q, lowest first, with a segment per candidate of that Q.
+    let mut qs: Vec<f64> = report.grasps.iter().map(|g| g.q.max(0.0)).collect();
+    qs.sort_by(f64::total_cmp);
+    let mut counts: Vec<usize> = Vec::new();
+    for (i, q) in qs.iter().enumerate() {
+        match i.checked_sub(1).map(|j| qs[j]) {
+            Some(previous) if previous == *q => *counts.last_mut().expect("a count") += 1,
+            _ => counts.push(1),
+        }
     }
+    let sizes: Vec<usize> = lines
+        .iter()
+        .map(|l| l["points"].as_array().map_or(0, Vec::len) / 2)
+        .collect();
+    assert_eq!(sizes, counts);
+    // The last list holds g*, in the colour at the top of the Q ramp at Q*.
     let top = pushgrasp_scene::q_color(report.q_star);
-    let c = &colors[2 * best];
+    let c = &lines[lines.len() - 1]["color"];
     assert!((c["r"].as_f64().expect("r") - top.r).abs() < 1e-4, "{c}");
     assert!((c["g"].as_f64().expect("g") - top.g).abs() < 1e-4, "{c}");
     assert!((c["b"].as_f64().expect("b") - top.b).abs() < 1e-4, "{c}");
