@@ -240,10 +240,16 @@ pub fn check_during_run(commands: Option<&mut Commands>) -> Result<Option<RunEnd
     }
 }
 
+/// How often a warm stage between runs looks at its peers: seldom, so that an idle
+/// station costs next to no CPU (a peer listing scans the node directory). The death
+/// of the supervisor is signalled at once (`PR_SET_PDEATHSIG`), and the next run's
+/// command wakes the stage.
+const IDLE_TICK: std::time::Duration = std::time::Duration::from_secs(1);
+
 /// The life of a warm stage: answers `ready`, then serves every run it is
 /// given with `one_run` (called with the run's options, start-up messages and
 /// the command stream), answering `ended` after each. Between runs it calls
-/// `idle_tick` on every tick (watching its peers). Returns on SIGTERM/SIGINT.
+/// `idle_tick` every [`IDLE_TICK`] (watching its peers). Returns on SIGTERM/SIGINT.
 pub fn serve(
     options: &crate::StageOptions,
     mut idle_tick: impl FnMut() -> Result<(), ProcessError>,
@@ -283,10 +289,9 @@ pub fn serve(
             None => {}
         }
         let wait = WaitLoop::new()?;
-        let attached =
-            wait.attach_with_input(&[], Some(((), &input)), Some(crate::common::TICK))?;
+        let attached = wait.attach_with_input(&[], Some(((), &input)), Some(IDLE_TICK))?;
         loop {
-            match attached.wait(crate::common::MAX_SLEEP)? {
+            match attached.wait(IDLE_TICK)? {
                 Wake::Terminate => return Ok(()),
                 Wake::Timeout => {}
                 Wake::Events(fired) => {

@@ -7,8 +7,9 @@
 //! [`StationResponse`] out. Two event services carry wake-ups so that neither side waits on
 //! a poll: a client notifies `pushgrasp/station/NAME/plan/requests` after sending a request,
 //! and the station notifies `pushgrasp/station/NAME/plan/answers` after each response. Both
-//! are optional for a client: the station also looks for requests about every millisecond,
-//! and a client may poll its pending response instead. See the README's "Station wire
+//! are optional for a client: the station also looks for requests about every millisecond
+//! (every 20 ms once it has been idle for a second), and a client may poll its pending
+//! response instead. See the README's "Station wire
 //! format" for writing a client in another language.
 
 use std::collections::HashMap;
@@ -28,8 +29,15 @@ use crate::service::{Interface, Station};
 use crate::wire::{StationRequest, StationResponse, WireError, from_cbor, to_cbor};
 
 /// How often the server looks for new requests without a wake-up (clients that do not
-/// notify), and for answers while a request is in flight.
+/// notify) while requests come.
 const POLL: Duration = Duration::from_millis(1);
+/// How often once no request came for [`IDLE_AFTER`]: an idle station sleeps (a client that
+/// notifies wakes it at once).
+const IDLE_POLL: Duration = Duration::from_millis(20);
+const IDLE_AFTER: Duration = Duration::from_secs(1);
+/// How often the server looks for new requests (a cancel, or one to answer "busy") while one
+/// is in flight; its answer wakes the server at once.
+const BUSY_POLL: Duration = Duration::from_millis(5);
 /// The longest a client waits on the answers event before looking at its request again (a
 /// station that does not notify; a notification missed while the client was busy).
 const CLIENT_PAUSE_MAX: Duration = Duration::from_millis(2);
@@ -309,6 +317,7 @@ fn serve(
     let mut pending: HashMap<u64, Active> = HashMap::new();
     let mut next_token = 0u64;
     let mut last_cleanup = Instant::now();
+    let mut last_request = Instant::now();
     loop {
         let stopping = stop.load(Ordering::Relaxed);
         if stopping && pending.is_empty() {
@@ -327,6 +336,7 @@ fn serve(
                     break;
                 }
             };
+            last_request = Instant::now();
             match from_cbor::<StationRequest>(active.payload()) {
                 Ok(request) => {
                     let token = next_token;
@@ -348,13 +358,19 @@ fn serve(
             }
         }
         if pending.is_empty() {
-            // Idle: sleep until a client rings (or the poll for clients that do not).
-            let _ = wakeups.requests.timed_wait(|_| {}, POLL);
+            // Idle: sleep until a client rings (or the poll for clients that do not, slower
+            // once the station has been idle for a while).
+            let poll = if last_request.elapsed() < IDLE_AFTER {
+                POLL
+            } else {
+                IDLE_POLL
+            };
+            let _ = wakeups.requests.timed_wait(|_| {}, poll);
             continue;
         }
         // A request is in flight: its answer comes on the channel. Later requests wait at
         // most a poll (the station runs one request at a time anyway).
-        match answers_rx.recv_timeout(POLL) {
+        match answers_rx.recv_timeout(BUSY_POLL) {
             Ok((token, response)) => {
                 if let Some(active) = pending.remove(&token) {
                     respond(active, &response, wakeups);
