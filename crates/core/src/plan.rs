@@ -41,6 +41,29 @@ pub fn shape_validity(vertices: &[Point]) -> ShapeValidity {
     }
 }
 
+/// Evaluates `candidates` (all of `model`'s, or a subset) on `perturbation`,
+/// whose validity is `validity`: one outcome per candidate, in their order.
+pub(crate) fn evaluate_candidates(
+    model: &ObjectModel,
+    candidates: &crate::candidates::CandidateSet,
+    perturbation: &Perturbation,
+    validity: ShapeValidity,
+    scratch: &mut Scratch,
+) -> ShapeEvaluation {
+    let mut outcomes = vec![Outcome::failed(Verdict::InvalidShape); candidates.len()];
+    if validity == ShapeValidity::Simple || model.params.invalid_shapes == InvalidShapes::Evaluate {
+        let part = Part::new(perturbation.vertices.clone(), perturbation.center_of_mass);
+        evaluate_shape(candidates, &part, &model.push, scratch, &mut outcomes);
+    }
+    ShapeEvaluation {
+        k: perturbation.index,
+        validity,
+        log_density: perturbation.log_density,
+        redraws: perturbation.redraws,
+        outcomes,
+    }
+}
+
 impl ObjectModel {
     /// Perturbation `k` of this model's nominal shape.
     ///
@@ -49,6 +72,13 @@ impl ObjectModel {
     /// last attempt if none is; its `redraws` field says how many were
     /// discarded. It stays a pure function of `(seed, k)`.
     pub fn perturbation(&self, k: u64) -> Perturbation {
+        self.perturbation_with_validity(k).0
+    }
+
+    /// [`ObjectModel::perturbation`] `k` with its [`shape_validity`], which
+    /// drawing under [`InvalidShapes::Resample`] finds anyway: handed to
+    /// [`ObjectModel::evaluate_known`], the test is not made twice.
+    pub fn perturbation_with_validity(&self, k: u64) -> (Perturbation, ShapeValidity) {
         let draw = |attempt| {
             perturb_attempt(
                 self.nominal.vertices(),
@@ -59,8 +89,12 @@ impl ObjectModel {
                 attempt,
             )
         };
+        let tested = |shape: Perturbation| {
+            let validity = shape_validity(&shape.vertices);
+            (shape, validity)
+        };
         if self.params.invalid_shapes != InvalidShapes::Resample {
-            return draw(0);
+            return tested(draw(0));
         }
         let dense = self.nominal.len() > ABANDON_DRAWS_FROM_VERTICES;
         for attempt in 0..MAX_DRAW_ATTEMPTS - 1 {
@@ -88,30 +122,31 @@ impl ObjectModel {
                 draw(attempt)
             };
             if shape_validity(&shape.vertices) == ShapeValidity::Simple {
-                return shape;
+                return (shape, ShapeValidity::Simple);
             }
         }
         // The last attempt is kept whatever it is.
-        draw(MAX_DRAW_ATTEMPTS - 1)
+        tested(draw(MAX_DRAW_ATTEMPTS - 1))
     }
 
     /// Evaluates every candidate on `perturbation`.
     pub fn evaluate(&self, perturbation: &Perturbation, scratch: &mut Scratch) -> ShapeEvaluation {
-        let validity = shape_validity(&perturbation.vertices);
-        let mut outcomes = vec![Outcome::failed(Verdict::InvalidShape); self.candidates.len()];
-        if validity == ShapeValidity::Simple
-            || self.params.invalid_shapes == InvalidShapes::Evaluate
-        {
-            let part = Part::new(perturbation.vertices.clone(), perturbation.center_of_mass);
-            evaluate_shape(&self.candidates, &part, &self.push, scratch, &mut outcomes);
-        }
-        ShapeEvaluation {
-            k: perturbation.index,
-            validity,
-            log_density: perturbation.log_density,
-            redraws: perturbation.redraws,
-            outcomes,
-        }
+        self.evaluate_known(
+            perturbation,
+            shape_validity(&perturbation.vertices),
+            scratch,
+        )
+    }
+
+    /// [`ObjectModel::evaluate`] of a perturbation whose [`shape_validity`]
+    /// is already known (from [`ObjectModel::perturbation_with_validity`]).
+    pub fn evaluate_known(
+        &self,
+        perturbation: &Perturbation,
+        validity: ShapeValidity,
+        scratch: &mut Scratch,
+    ) -> ShapeEvaluation {
+        evaluate_candidates(self, &self.candidates, perturbation, validity, scratch)
     }
 
     /// Samples and evaluates perturbation `k`.

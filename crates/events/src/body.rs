@@ -273,6 +273,11 @@ pub struct PerturbationBatch {
     /// Candidate indices to evaluate; `None` means all.
     pub grasps: Option<Vec<u32>>,
     pub perturbations: Vec<Perturbation>,
+    /// Each perturbation's validity as the perturb stage found it drawing
+    /// it, so that the worker does not test it again. Absent (the worker
+    /// tests) in logs from before it existed and in resumed runs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub validity: Option<Vec<ShapeValidity>>,
 }
 
 /// The perturb stage has no work for a worker now (`done: false`) or ever again (`done: true`).

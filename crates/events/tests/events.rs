@@ -71,6 +71,7 @@ fn samples() -> Vec<Event> {
             k_end: 3,
             grasps: None,
             perturbations,
+            validity: None,
         }),
         Event::WorkIdle(WorkIdle {
             worker: 0,

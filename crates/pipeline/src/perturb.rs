@@ -21,6 +21,7 @@
 use std::collections::{BTreeMap, VecDeque};
 
 use pushgrasp_core::Perturbation;
+use pushgrasp_core::mechanics::part::ShapeValidity;
 use pushgrasp_events::{
     Allocation, Event, LeaseRequeued, Message, PerturbationBatch, RequeueReason, Stage, Stop,
     WorkIdle, WorkRequest,
@@ -116,7 +117,7 @@ pub struct PerturbStage {
     /// asks then gets its lease without waiting for the draws (with their
     /// simplicity tests and redraws), which otherwise sat between every
     /// request and its answer.
-    drawn: BTreeMap<u64, Perturbation>,
+    drawn: BTreeMap<u64, (Perturbation, ShapeValidity)>,
     next_lease: u64,
     now_ms: u64,
     stopped: bool,
@@ -198,13 +199,13 @@ impl PerturbStage {
             attempt,
             grasps,
         } = pending;
-        let perturbations = (k_start..k_end)
+        let (perturbations, validity) = (k_start..k_end)
             .map(|k| {
                 self.drawn
                     .remove(&k)
-                    .unwrap_or_else(|| model.perturbation(k))
+                    .unwrap_or_else(|| model.perturbation_with_validity(k))
             })
-            .collect();
+            .unzip();
         // Drawn ahead but now behind the issued range (a decision moved past them).
         self.drawn = self.drawn.split_off(&self.next_k);
         let lease = self.next_lease;
@@ -229,6 +230,7 @@ impl PerturbStage {
             k_end,
             grasps,
             perturbations,
+            validity: Some(validity),
         }))
     }
 
@@ -487,7 +489,7 @@ impl StageMachine for PerturbStage {
         if k >= end {
             return false;
         }
-        self.drawn.insert(k, model.perturbation(k));
+        self.drawn.insert(k, model.perturbation_with_validity(k));
         k + 1 < end
     }
 }

@@ -226,6 +226,7 @@ pub fn resume(run: &RunRecording) -> Result<Resumed, ResumeError> {
                 k_end: range.end,
                 grasps: None,
                 perturbations: range.clone().map(|k| model.perturbation(k)).collect(),
+                validity: None,
             });
             let mut header = batches.header_for(&event);
             let bytes = encode(&header, &event);

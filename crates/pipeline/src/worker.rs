@@ -10,6 +10,7 @@ use std::time::Instant;
 
 use pushgrasp_core::allocation::GraspSubset;
 use pushgrasp_core::mechanics::Scratch;
+use pushgrasp_core::plan::shape_validity;
 use pushgrasp_events::{EvalResult, Event, Message, Stage, WorkRequest};
 
 use crate::machine::{StageError, StageMachine};
@@ -88,14 +89,22 @@ impl StageMachine for WorkerStage {
                 {
                     self.subset = Some(Box::new(GraspSubset::new(model, wanted)));
                 }
+                // The perturb stage's validities, when it sent one per perturbation.
+                let known = batch
+                    .validity
+                    .as_ref()
+                    .filter(|v| v.len() == batch.perturbations.len());
                 let mut out = Vec::with_capacity(batch.perturbations.len() + 1);
-                for perturbation in &batch.perturbations {
+                for (i, perturbation) in batch.perturbations.iter().enumerate() {
                     let start = Instant::now();
+                    let validity = known
+                        .and_then(|v| v.get(i).copied())
+                        .unwrap_or_else(|| shape_validity(&perturbation.vertices));
                     let evaluation = match (&batch.grasps, &self.subset) {
                         (Some(_), Some(subset)) => {
-                            subset.evaluate(model, perturbation, &mut self.scratch)
+                            subset.evaluate_known(model, perturbation, validity, &mut self.scratch)
                         }
-                        _ => model.evaluate(perturbation, &mut self.scratch),
+                        _ => model.evaluate_known(perturbation, validity, &mut self.scratch),
                     };
                     let eval_ns = start.elapsed().as_nanos() as u64;
                     let (verdicts, aligned_edges) =

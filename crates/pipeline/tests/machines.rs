@@ -6,6 +6,7 @@ mod common;
 
 use common::*;
 use pushgrasp_core::PlanParams;
+use pushgrasp_core::mechanics::part::ShapeValidity;
 use pushgrasp_events::{
     EvalResult, Event, LeaseRequeued, Message, ObjectModel, PerturbationBatch, Progress,
     RequeueReason, Stage, Tick, WorkRequest, WorkerLost,
@@ -255,6 +256,15 @@ fn a_reported_but_unfolded_lease_times_out_from_the_report() {
 
 /// Every perturbation's evaluation, as a worker machine produces them.
 fn evaluations(model: &ObjectModel, n: u64) -> Vec<EvalResult> {
+    evaluations_told(model, n, None)
+}
+
+/// [`evaluations`], with the batch carrying `validity`.
+fn evaluations_told(
+    model: &ObjectModel,
+    n: u64,
+    validity: Option<Vec<ShapeValidity>>,
+) -> Vec<EvalResult> {
     let core = model.to_model().unwrap();
     let mut worker = WorkerStage::new(0, 1);
     let mut perturb = Sender::new(Stage::Perturb);
@@ -270,6 +280,7 @@ fn evaluations(model: &ObjectModel, n: u64) -> Vec<EvalResult> {
             k_end: n,
             grasps: None,
             perturbations: (0..n).map(|k| core.perturbation(k)).collect(),
+            validity,
         }),
     );
     out.into_iter()
@@ -278,6 +289,52 @@ fn evaluations(model: &ObjectModel, n: u64) -> Vec<EvalResult> {
             _ => None,
         })
         .collect()
+}
+
+#[test]
+fn a_worker_takes_the_validity_the_perturb_stage_found() {
+    let (core, model) = model_event();
+    let n = 6;
+    let found: Vec<ShapeValidity> = (0..n)
+        .map(|k| core.perturbation_with_validity(k).1)
+        .collect();
+    // What a result says, without its timing.
+    let verdicts = |results: Vec<EvalResult>| -> Vec<_> {
+        results
+            .into_iter()
+            .map(|r| (r.k, r.validity, r.verdicts, r.aligned_edges))
+            .collect()
+    };
+    // Told what it would find itself, it computes the same results.
+    assert_eq!(
+        verdicts(evaluations_told(&model, n, Some(found))),
+        verdicts(evaluations(&model, n))
+    );
+    // Told otherwise, it does not test again: every grasp fails on every shape.
+    let told = evaluations_told(
+        &model,
+        n,
+        Some(vec![ShapeValidity::SelfIntersecting; n as usize]),
+    );
+    assert!(
+        told.iter()
+            .all(|r| r.validity == ShapeValidity::SelfIntersecting)
+    );
+    assert!(told.iter().all(|r| {
+        r.outcomes()
+            .unwrap()
+            .iter()
+            .all(|o| !o.verdict.is_success())
+    }));
+    // A list of the wrong length is not trusted.
+    assert_eq!(
+        verdicts(evaluations_told(
+            &model,
+            n,
+            Some(vec![ShapeValidity::SelfIntersecting])
+        )),
+        verdicts(evaluations(&model, n))
+    );
 }
 
 /// Feeds `results` to a fresh aggregator; returns every output, per input.

@@ -11,10 +11,12 @@
 //! evaluation is, with the same verdicts.
 
 use crate::candidates::CandidateSet;
-use crate::mechanics::part::{Part, ShapeValidity};
-use crate::mechanics::{Outcome, Scratch, Verdict, evaluate_shape};
-use crate::model::{InvalidShapes, ObjectModel};
-use crate::plan::{PlanReport, ShapeCounts, ShapeEvaluation, nominal_comparison};
+use crate::mechanics::part::ShapeValidity;
+use crate::mechanics::{Outcome, Scratch, Verdict};
+use crate::model::ObjectModel;
+use crate::plan::{
+    PlanReport, ShapeCounts, ShapeEvaluation, evaluate_candidates, nominal_comparison,
+};
 use crate::uncertainty::Perturbation;
 
 use super::{Allocation, AllocationError, Allocator, Policy, StopReason};
@@ -237,20 +239,19 @@ impl GraspSubset {
         perturbation: &Perturbation,
         scratch: &mut Scratch,
     ) -> ShapeEvaluation {
-        let part = Part::new(perturbation.vertices.clone(), perturbation.center_of_mass);
-        let validity = part.validity();
-        let mut outcomes = vec![Outcome::failed(Verdict::InvalidShape); self.candidates.len()];
-        if validity == ShapeValidity::Simple
-            || model.params.invalid_shapes == InvalidShapes::Evaluate
-        {
-            evaluate_shape(&self.candidates, &part, &model.push, scratch, &mut outcomes);
-        }
-        ShapeEvaluation {
-            k: perturbation.index,
-            validity,
-            log_density: perturbation.log_density,
-            redraws: perturbation.redraws,
-            outcomes,
-        }
+        let validity = crate::plan::shape_validity(&perturbation.vertices);
+        self.evaluate_known(model, perturbation, validity, scratch)
+    }
+
+    /// [`GraspSubset::evaluate`] of a perturbation whose validity is already
+    /// known (from [`ObjectModel::perturbation_with_validity`]).
+    pub fn evaluate_known(
+        &self,
+        model: &ObjectModel,
+        perturbation: &Perturbation,
+        validity: ShapeValidity,
+        scratch: &mut Scratch,
+    ) -> ShapeEvaluation {
+        evaluate_candidates(model, &self.candidates, perturbation, validity, scratch)
     }
 }
