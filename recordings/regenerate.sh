@@ -5,6 +5,10 @@
 #
 #   recordings/regenerate.sh                       # every recording
 #   recordings/regenerate.sh golden-adaptive-prune # only the ones named
+#
+# golden-protocol1-adaptive-prune is not made here: it was recorded by build 7439e37
+# (RunInfo without `protocol`, so protocol 1) and stays as it is, the proof that
+# recordings of older builds still verify. Never regenerate it.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --quiet

@@ -52,6 +52,7 @@ pub fn run_info(run_id: &str, params: &PlanParams, mode: &str, workers: u32) -> 
         lease_timeout_ms: 10_000,
         progress_every: 0,
         leases_per_worker: 2,
+        protocol: RunInfo::CURRENT_PROTOCOL,
     }
 }
 

@@ -67,6 +67,7 @@ fn run_info(run_id: &str, mode: &Mode, workers: u32) -> RunInfo {
         lease_timeout_ms: 10_000,
         progress_every: 0,
         leases_per_worker: 2,
+        protocol: RunInfo::CURRENT_PROTOCOL,
     }
 }
 

@@ -72,6 +72,7 @@ fn run(run_id: &str, request: PlanRequest, workers: u32) -> Run {
         lease_timeout_ms: 10_000,
         progress_every: 0,
         leases_per_worker: 2,
+        protocol: RunInfo::CURRENT_PROTOCOL,
     };
     Run::new(info, request, workers, Mode::InProcess)
 }

@@ -36,6 +36,13 @@ pub struct RunInfo {
     #[serde(default = "RunInfo::one_lease")]
     #[schemars(default = "RunInfo::one_lease")]
     pub leases_per_worker: u32,
+    /// Revision of the stages' protocol the run was made with, so that replay runs the
+    /// perturb stage as it ran then. 1 (recordings that lack the field): an adaptive round
+    /// goes out in leases of at most `batch_size`, and batches carry no validity. 2: one
+    /// lease per worker and round, and each batch carries its perturbations' validity.
+    #[serde(default = "RunInfo::first_protocol")]
+    #[schemars(default = "RunInfo::first_protocol")]
+    pub protocol: u32,
 }
 
 impl RunInfo {
@@ -43,6 +50,14 @@ impl RunInfo {
     pub const fn one_lease() -> u32 {
         1
     }
+
+    /// The protocol of recordings made before `protocol` existed.
+    pub const fn first_protocol() -> u32 {
+        1
+    }
+
+    /// The protocol new runs use.
+    pub const CURRENT_PROTOCOL: u32 = 2;
 }
 
 /// The part to plan for, as given by the user.

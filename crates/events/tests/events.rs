@@ -46,6 +46,7 @@ fn samples() -> Vec<Event> {
             lease_timeout_ms: 10_000,
             progress_every: 0,
             leases_per_worker: 1,
+            protocol: RunInfo::CURRENT_PROTOCOL,
         }),
         Event::PlanRequest(PlanRequest {
             shape: ShapeInput {

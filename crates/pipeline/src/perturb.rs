@@ -39,6 +39,9 @@ pub struct PerturbConfig {
     /// Workers of the run: an adaptive round is split into this many leases
     /// (fewer when it is shorter), so every worker has a share of it.
     pub workers: u32,
+    /// The run's `RunInfo::protocol`: below 2, rounds are split into leases of at most
+    /// `batch_size` and batches carry no validity, as recordings of then expect.
+    pub protocol: u32,
 }
 
 impl PerturbConfig {
@@ -48,6 +51,7 @@ impl PerturbConfig {
             batch_size: info.batch_size.max(1),
             lease_timeout_ms: info.lease_timeout_ms,
             workers: info.workers.max(1),
+            protocol: info.protocol,
         }
     }
 }
@@ -58,6 +62,7 @@ impl Default for PerturbConfig {
             batch_size: 4,
             lease_timeout_ms: 10_000,
             workers: 1,
+            protocol: pushgrasp_events::RunInfo::CURRENT_PROTOCOL,
         }
     }
 }
@@ -230,7 +235,7 @@ impl PerturbStage {
             k_end,
             grasps,
             perturbations,
-            validity: Some(validity),
+            validity: (self.config.protocol >= 2).then_some(validity),
         }))
     }
 
@@ -332,10 +337,15 @@ impl PerturbStage {
         // One lease per worker, whatever the batch size: every further lease
         // of a round costs a request and an answer between threads or
         // processes, and the round ends only when its last lease is folded.
+        let per_worker = length.div_ceil(workers).max(1);
         self.round = Some(Round {
             k_end: a.k_end,
             grasps: a.grasps.clone(),
-            lease_size: length.div_ceil(workers).max(1),
+            lease_size: if self.config.protocol >= 2 {
+                per_worker
+            } else {
+                per_worker.min(self.config.batch_size.max(1))
+            },
         });
     }
 

@@ -54,6 +54,7 @@ fn perturb_stage(workers: u32) -> PerturbStage {
         batch_size: 3,
         lease_timeout_ms: TIMEOUT_MS,
         workers,
+        ..PerturbConfig::default()
     })
 }
 
@@ -577,4 +578,25 @@ fn a_worker_with_both_requests_parked_is_served_before_one_that_holds_a_lease() 
         })
         .collect();
     assert_eq!(issued, vec![1, 0, 1], "{out:?}");
+}
+
+/// A run recorded before the protocol field (protocol 1) replays as it ran then: its
+/// batches carry no validity; protocol 2 batches carry one per perturbation.
+#[test]
+fn batches_carry_validity_from_protocol_2_on() {
+    for (protocol, expected) in [(1, false), (2, true)] {
+        let mut stage = PerturbStage::new(PerturbConfig {
+            batch_size: 3,
+            lease_timeout_ms: TIMEOUT_MS,
+            workers: 1,
+            protocol,
+        });
+        Sender::new(Stage::Contour).send(&mut stage, Event::ObjectModel(model_event().1));
+        let out = Sender::new(Stage::Worker).send(&mut stage, request_work(0, vec![]));
+        let batch = batch(&out);
+        assert_eq!(batch.validity.is_some(), expected, "protocol {protocol}");
+        if let Some(validity) = &batch.validity {
+            assert_eq!(validity.len(), batch.perturbations.len());
+        }
+    }
 }

@@ -55,6 +55,7 @@ pub fn config(
             lease_timeout_ms: 10_000,
             progress_every: 0,
             leases_per_worker: 1,
+            protocol: RunInfo::CURRENT_PROTOCOL,
         },
         workers,
         record_dir: record.map(|p| p.to_path_buf()),
