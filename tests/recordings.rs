@@ -99,14 +99,19 @@ fn a_killed_run_leaves_logs_that_recover_and_replay_up_to_the_loss() {
         .spawn()
         .unwrap();
     let run = dir.join("killed");
-    // Wait until the workers have flushed some results, then kill without warning.
+    // Wait until the aggregator's log holds flushed results (readable messages, not a
+    // size: its first chunk, the model, is large), then kill without warning.
     let start = Instant::now();
     loop {
         std::thread::sleep(Duration::from_millis(100));
-        let flushed = std::fs::metadata(run.join("aggregate.mcap"))
-            .map(|m| m.len())
-            .unwrap_or(0);
-        if flushed > 150_000 || start.elapsed() > Duration::from_secs(20) {
+        let log = run.join("aggregate.mcap");
+        let readable = serde_json::from_slice::<serde_json::Value>(
+            &pushgrasp(&["log", "info", log.to_str().unwrap(), "--json"]).stdout,
+        )
+        .ok()
+        .and_then(|info| info["messages"].as_u64())
+        .unwrap_or(0);
+        if readable > 20 || start.elapsed() > Duration::from_secs(30) {
             break;
         }
     }
