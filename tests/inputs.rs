@@ -752,4 +752,6 @@ fn a_signal_stops_plan_with_the_best_result_so_far() {
         }
         assert!(logs >= 4, "{logs} logs in {}", run_dir.display());
     }
+    // About 370 MB of logs: a run of 5,000,000 perturbations records quickly.
+    let _ = std::fs::remove_dir_all(&dir);
 }
