@@ -151,7 +151,8 @@ impl ObjectModel {
 
     /// Samples and evaluates perturbation `k`.
     pub fn evaluate_k(&self, k: u64, scratch: &mut Scratch) -> ShapeEvaluation {
-        self.evaluate(&self.perturbation(k), scratch)
+        let (perturbation, validity) = self.perturbation_with_validity(k);
+        self.evaluate_known(&perturbation, validity, scratch)
     }
 
     /// Every candidate on the nominal shape itself (the planner that ignores uncertainty).
@@ -488,7 +489,10 @@ fn plan_adaptive(model: &ObjectModel) -> PlanReport {
                     .map(|k| {
                         with_scratch(|scratch| match &subset {
                             None => model.evaluate_k(k, scratch),
-                            Some(s) => s.evaluate(model, &model.perturbation(k), scratch),
+                            Some(s) => {
+                                let (perturbation, validity) = model.perturbation_with_validity(k);
+                                s.evaluate_known(model, &perturbation, validity, scratch)
+                            }
                         })
                     })
                     .collect();
