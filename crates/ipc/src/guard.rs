@@ -175,7 +175,10 @@ pub(crate) fn create_private_global_segment(iox: &iceoryx2::config::Config) -> R
     }
     let mut contents = [0u8; 16];
     contents[..8].copy_from_slice(&version.to_u64().to_ne_bytes());
-    let temporary = dir.join(format!("{name}.{}.tmp", std::process::id()));
+    // Unique per process and call: threads of one process create nodes side by side.
+    static CALLS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let call = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let temporary = dir.join(format!("{name}.{}-{call}.tmp", std::process::id()));
     let io = |op: &'static str, path: &Path| {
         let path = path.to_path_buf();
         move |source| IpcError::Io { op, path, source }
