@@ -186,8 +186,10 @@ fn in_process_reference(perturbations: &str) -> String {
 fn a_killed_worker_has_its_leases_requeued_and_the_result_is_unchanged() {
     let dir = temp_dir("kill-worker");
     let id = prefix_id("killw");
-    let mut run = start_long_run(&id, &dir, "1500", &[]);
+    // Long enough that a worker starting a second late still finds work to hold.
+    let mut run = start_long_run(&id, &dir, "4000", &[]);
     run.wait_for_progress(150);
+    run.wait_for_every_worker(&dir.join(&id), 2, 150);
     // Killed while the run is live: every worker is frozen around the kill.
     let mut frozen = run.freeze_workers(&prefix_env(&id), 2);
     let victims = common::stage_pids(&prefix_env(&id), "worker --instance 0");
@@ -195,7 +197,7 @@ fn a_killed_worker_has_its_leases_requeued_and_the_result_is_unchanged() {
     frozen.kill(victims[0]);
     frozen.thaw();
     let (o, _) = finish(run);
-    assert_eq!(result_of(&o), in_process_reference("1500"));
+    assert_eq!(result_of(&o), in_process_reference("4000"));
     let requeued = requeues(&dir.join(&id));
     assert!(
         requeued.iter().any(|l| l.contains("worker_gone")),
@@ -223,6 +225,7 @@ fn a_hung_worker_loses_its_lease_to_the_timeout() {
     // the other worker evaluates the thousands of perturbations still to come alone.
     let mut run = start_long_run(&id, &dir, "6000", &["--lease-timeout", "0.2"]);
     run.wait_for_progress(150);
+    run.wait_for_every_worker(&dir.join(&id), 2, 150);
     // Both workers are frozen first, so worker-1 is stopped while the run is live;
     // then only worker-0 goes on.
     let mut frozen = run.freeze_workers(&prefix_env(&id), 2);

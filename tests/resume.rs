@@ -199,6 +199,7 @@ fn a_stopped_worker_is_reported() {
     let id = unique("stopped");
     let mut plan = start_with_progress(&dir, &id, &["--lease-timeout", "1"]);
     plan.wait_for_progress(150);
+    plan.wait_for_every_worker(&dir.join(&id), 2, 150);
     // Both workers are frozen first, so worker-1 is stopped while the run is live; then
     // only worker-0 goes on, and worker-1 stays stopped until the run is over.
     let supervisor = supervisor_env(plan.child.id());

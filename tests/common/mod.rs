@@ -5,7 +5,7 @@
 #![allow(dead_code)] // each test file uses a part
 
 use std::io::{BufRead, BufReader};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
@@ -220,6 +220,30 @@ impl Running {
             }
         }
         panic!("the run did not reach {done} perturbations");
+    }
+
+    /// Returns once `more` perturbations beyond the latest progress line seen so far are
+    /// folded (or the run has ended, which a test notices when it freezes the workers).
+    pub fn wait_for_more_progress(&self, more: u64) {
+        let latest = self.progress.try_iter().max().unwrap_or(0);
+        self.wait_for_progress(latest + more);
+    }
+
+    /// Waits until every one of `workers` workers of the run recording into `run_dir` has
+    /// opened its log, then for `more` perturbations folded after that. A worker that
+    /// starts late (under load the other may fold hundreds of perturbations first) has then
+    /// asked for work and holds a lease, which a fault injected into it must act on.
+    pub fn wait_for_every_worker(&self, run_dir: &Path, workers: u32, more: u64) {
+        let deadline = Instant::now() + Duration::from_secs(60);
+        while (0..workers).any(|w| !run_dir.join(format!("worker-{w}.mcap")).exists()) {
+            assert!(
+                Instant::now() < deadline,
+                "not every worker of {} started within 60 s",
+                run_dir.display()
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        self.wait_for_more_progress(more);
     }
 
     /// Whether the `plan` process has not exited yet.
