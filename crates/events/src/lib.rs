@@ -24,6 +24,8 @@ mod body;
 
 pub use body::*;
 
+use std::sync::atomic::{AtomicUsize, Ordering};
+
 use serde::{Deserialize, Serialize};
 
 /// Version of every schema in this crate; bumped on any incompatible change.
@@ -191,11 +193,28 @@ pub fn encode(header: &Header, event: &Event) -> Vec<u8> {
         version: SCHEMA_VERSION,
         ..header.clone()
     };
-    let mut out = Vec::new();
+    let hint = encoded_size_hint(event.schema());
+    let mut out = Vec::with_capacity(hint.map_or(0, |h| h.load(Ordering::Relaxed)));
     let result = event.with_body(|body| body.write_cbor(&header, &mut out));
     // Writing to a Vec cannot fail and every body serialises (no maps with non-string keys).
     debug_assert!(result.is_ok(), "{result:?}");
+    if let Some(h) = hint {
+        // Capped: one large photo in a request should not make every later one reserve it.
+        h.store(out.len().min(1 << 20), Ordering::Relaxed);
+    }
     out
+}
+
+/// The size of the last message of `schema` this process encoded, as the
+/// capacity of the next one. Messages of one schema in one run have much the
+/// same size, and growing the buffer by doubling copied a 200 KB plan result
+/// or a 100 KB model about twice over. Only a capacity: the bytes are the same.
+fn encoded_size_hint(schema: &str) -> Option<&'static AtomicUsize> {
+    static LAST: [AtomicUsize; 32] = [const { AtomicUsize::new(0) }; 32];
+    EVENT_SCHEMAS
+        .iter()
+        .position(|s| *s == schema)
+        .and_then(|i| LAST.get(i))
 }
 
 /// Decodes one message. Total: never panics, whatever the bytes.

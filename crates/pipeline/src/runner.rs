@@ -75,12 +75,12 @@ pub enum RunError {
     Lost(&'static str),
 }
 
-type Bytes = Arc<[u8]>;
-
 /// One message as it travels: the encoded bytes (what is logged and what
 /// would cross shared memory) with their decoded form, so that a broadcast is
-/// decoded once, not once per receiver.
-type Shared = Arc<(Message, Bytes)>;
+/// decoded once, not once per receiver. The bytes stay in the sender's `Vec`:
+/// turning them into an `Arc<[u8]>` copied every recorded message once more
+/// (the model and the plan result are 100-200 KB each).
+type Shared = Arc<(Message, Vec<u8>)>;
 
 /// What travels on a stage's inbox.
 enum Mail {
@@ -140,7 +140,7 @@ impl Routes {
         let mut plan = Vec::new();
         let mut workers = vec![Vec::new(); self.workers.len()];
         for o in out {
-            let bytes: Bytes = o.bytes.into();
+            let bytes = o.bytes;
             let route = routing::route(&o.event);
             let addressee = routing::addressee(&o.event);
             let shared: Shared = Arc::new((

@@ -88,7 +88,41 @@ pub fn foxglove_scene_update_json(
     timestamp_ns: u64,
     scale: f64,
 ) -> Vec<u8> {
-    let scene = scene_update(model, report, perturbations, timestamp_ns, scale);
+    let mut scene = scene_update(model, report, perturbations, timestamp_ns, scale);
+    // The points are most of a scene (an approach segment per candidate), and
+    // serde's field-by-field path cost about 1,200 instructions per point, most
+    // of a recorded run's scene time: the rest of the scene goes through serde,
+    // every line with its points taken out, and the points are written by hand
+    // into the empty lists it leaves, in the order serde wrote those.
+    let points: Vec<Vec<Point3>> = scene
+        .entities
+        .iter_mut()
+        .flat_map(|e| e.lines.iter_mut())
+        .map(|line| std::mem::take(&mut line.points))
+        .collect();
+    let skeleton = serialize(&scene);
+    let point_count: usize = points.iter().map(Vec::len).sum();
+    let mut out = Vec::with_capacity(skeleton.len() + 48 * point_count);
+    // `"points":[]` is only ever a key and its empty list: in a JSON string the
+    // quotes would be escaped.
+    const EMPTY: &[u8] = br#""points":[]"#;
+    let mut rest = &skeleton[..];
+    for list in &points {
+        let Some(at) = rest.windows(EMPTY.len()).position(|w| w == EMPTY) else {
+            // Cannot happen (serde wrote every line); the slow path stays right.
+            return slow_path(scene, points);
+        };
+        let (head, tail) = rest.split_at(at + EMPTY.len() - 1);
+        out.extend_from_slice(head);
+        write_points(&mut out, list);
+        rest = tail;
+    }
+    out.extend_from_slice(rest);
+    out
+}
+
+/// `scene` through serde_json with [`ShortNumbers`].
+fn serialize(scene: &SceneUpdate) -> Vec<u8> {
     let mut out = Vec::with_capacity(scene.size_hint());
     let mut serializer = serde_json::Serializer::with_formatter(&mut out, ShortNumbers);
     // Writing into a Vec cannot fail, and every map has string keys.
@@ -96,6 +130,39 @@ pub fn foxglove_scene_update_json(
         out.clear();
     }
     out
+}
+
+/// The whole scene through serde, its points given back to its lines in order.
+fn slow_path(mut scene: SceneUpdate, points: Vec<Vec<Point3>>) -> Vec<u8> {
+    let lines = scene.entities.iter_mut().flat_map(|e| e.lines.iter_mut());
+    for (line, list) in lines.zip(points) {
+        line.points = list;
+    }
+    serialize(&scene)
+}
+
+/// The elements of a JSON list of `foxglove.Point3`, byte for byte as serde_json
+/// with [`ShortNumbers`] writes them (`{"x":1.5,"y":-2.0,"z":0.0}`, comma-separated).
+fn write_points(out: &mut Vec<u8>, points: &[Point3]) {
+    use serde_json::ser::Formatter;
+    let number = |out: &mut Vec<u8>, v: f64| {
+        // serde_json writes a non-finite number as null (our points are finite).
+        if !v.is_finite() || ShortNumbers.write_f64(out, v).is_err() {
+            out.extend_from_slice(b"null");
+        }
+    };
+    for (i, p) in points.iter().enumerate() {
+        if i > 0 {
+            out.push(b',');
+        }
+        out.extend_from_slice(b"{\"x\":");
+        number(out, p.x);
+        out.extend_from_slice(b",\"y\":");
+        number(out, p.y);
+        out.extend_from_slice(b",\"z\":");
+        number(out, p.z);
+        out.push(b'}');
+    }
 }
 
 /// serde_json's compact formatter, with a fast path for the two kinds of
