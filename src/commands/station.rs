@@ -366,22 +366,26 @@ impl Planner for StationPlanner {
         run.record_dir = job.record_dir.clone();
         run.deadline = job.deadline;
         let start = Instant::now();
-        // The answer's document needs the model: it is built here while the stages plan
-        // (the contour stage builds the same one), not before them. A part it cannot be
-        // built for fails the run too, and gets the message `plan` gives.
-        let (model, executed) = std::thread::scope(|scope| {
-            let model = scope.spawn(|| build_model_quietly(&shape, params.clone()));
-            let executed = job.backend.execute(&run, &mut |_: &Progress| {});
-            (model.join(), executed)
-        });
-        let model = match model {
-            Ok(built) => built.map_err(invalid)?,
-            Err(_) => {
-                return Err(Failure {
-                    kind: ErrorKind::Failed,
-                    message: "building the object model panicked".into(),
-                });
+        let mut executed = job.backend.execute(&run, &mut |_: &Progress| {});
+        // The answer's document needs the model. A warm run hands back the one the contour
+        // stage built (what validation changed in the input is not in the model event: it
+        // is taken from the request), so it is not built twice on the two cores the stages
+        // plan on. Otherwise, and when the run failed, it is built here: a part it cannot
+        // be built for gets the message `plan` gives.
+        let carried = executed.as_mut().ok().and_then(|f| f.model.take());
+        let model = match carried.zip(pushgrasp_core::Polygon::validate(&shape.vertices).ok()) {
+            Some((mut model, (_, report))) => {
+                model.input_report = report;
+                model
             }
+            None => std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                build_model_quietly(&shape, params.clone())
+            }))
+            .map_err(|_| Failure {
+                kind: ErrorKind::Failed,
+                message: "building the object model panicked".into(),
+            })?
+            .map_err(invalid)?,
         };
         let finished = match executed {
             Ok(finished) => finished,

@@ -1,5 +1,5 @@
-//! What Linux's `/proc` says about a process (through the `procfs` crate):
-//! the one place pushgrasp reads it.
+//! What Linux says about a process: `/proc` (through the `procfs` crate), and
+//! `waitid` for our own children. The one place pushgrasp reads `/proc`.
 
 use procfs::Current as _;
 use procfs::process::{ProcState, Process};
@@ -15,6 +15,22 @@ fn state(pid: u32) -> Option<Result<ProcState, procfs::ProcError>> {
 /// letter this kernel has and `procfs` does not know counts as alive.
 pub fn is_alive(pid: u32) -> bool {
     state(pid).is_some_and(|s| !matches!(s, Ok(ProcState::Zombie | ProcState::Dead)))
+}
+
+/// Whether this process's child `pid` has not exited, as [`is_alive`] says but without
+/// reading `/proc`: one `waitid` that leaves an exited child to be reaped (the warm
+/// supervisor takes its processes' status after every run). `false` for a process that
+/// is not our child.
+pub fn child_running(pid: u32) -> bool {
+    use nix::sys::wait::{Id, WaitPidFlag, WaitStatus, waitid};
+    let Ok(pid) = i32::try_from(pid) else {
+        return false;
+    };
+    let flags = WaitPidFlag::WEXITED | WaitPidFlag::WNOHANG | WaitPidFlag::WNOWAIT;
+    matches!(
+        waitid(Id::Pid(nix::unistd::Pid::from_raw(pid)), flags),
+        Ok(WaitStatus::StillAlive)
+    )
 }
 
 /// Whether process `pid` is stopped, by a signal (`T`) or a tracer (`t`).
@@ -50,6 +66,7 @@ mod tests {
         let me = std::process::id();
         assert!(is_alive(me));
         assert!(!is_stopped(me));
+        assert!(!child_running(me));
         assert!(resident_kib(me).is_some_and(|kib| kib > 0));
         assert!(load_average().is_some_and(|l| l.split(' ').count() == 3));
     }
@@ -66,11 +83,13 @@ mod tests {
         let pid = child.id();
         let nix_pid = Pid::from_raw(pid as i32);
         assert!(is_alive(pid));
+        assert!(child_running(pid));
         kill(nix_pid, Signal::SIGSTOP).expect("stop");
         // Wait until the kernel reports the stop (WUNTRACED), then look.
         waitpid(nix_pid, Some(WaitPidFlag::WUNTRACED)).expect("stopped");
         assert!(is_stopped(pid));
         assert!(is_alive(pid));
+        assert!(child_running(pid));
         kill(nix_pid, Signal::SIGKILL).expect("kill");
         // Killed but not reaped: a zombie, which is not alive. Wait for the
         // exit without reaping it (WNOWAIT).
@@ -80,6 +99,7 @@ mod tests {
         )
         .expect("exited");
         assert!(!is_alive(pid));
+        assert!(!child_running(pid));
         assert!(!is_stopped(pid));
         child.wait().expect("reaped");
         assert!(!is_alive(pid));

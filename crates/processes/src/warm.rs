@@ -104,6 +104,10 @@ pub struct WarmServed {
     pub lost_workers: Vec<String>,
     /// Why the aggregator stopped sampling (its `Stop`).
     pub stop: Option<StopReason>,
+    /// The object model the run planned with, as the contour stage published it (the
+    /// supervisor decodes it anyway, for the scene log): a driver that needs it for its
+    /// answer need not build it again. `None` if the run ended before it came.
+    pub model: Option<pushgrasp_core::ObjectModel>,
 }
 
 /// The state of the warm processes.
@@ -532,7 +536,7 @@ impl WarmSupervisor {
                 .generation
                 .children
                 .iter()
-                .filter(|c| c.exited.is_none() && crate::procinfo::is_alive(c.child.id()))
+                .filter(|c| c.exited.is_none() && crate::procinfo::child_running(c.child.id()))
                 .count(),
             expected: self.kinds().len(),
             restarts: self.restarts,
@@ -641,11 +645,12 @@ impl WarmSupervisor {
         };
         let mut lost_workers = Vec::new();
         let mut stop = None;
+        let mut model = None;
         let outcome = self.follow(
             run,
             &mut plan,
             &begin_for,
-            (&mut lost_workers, &mut stop),
+            (&mut lost_workers, &mut stop, &mut model),
             &mut on_progress,
         );
         let stage_died = matches!(outcome, Err(ProcessError::PeerDied(_)));
@@ -695,6 +700,7 @@ impl WarmSupervisor {
             run_dir,
             lost_workers,
             stop,
+            model,
         })
     }
 
@@ -705,7 +711,11 @@ impl WarmSupervisor {
         run: &WarmRequest<'_>,
         plan: &mut StageHost<Machine>,
         begin_for: &impl Fn(StageKind) -> Option<&'b [u8]>,
-        (lost_workers, stop): (&mut Vec<String>, &mut Option<StopReason>),
+        (lost_workers, stop, model): (
+            &mut Vec<String>,
+            &mut Option<StopReason>,
+            &mut Option<pushgrasp_core::ObjectModel>,
+        ),
         on_progress: &mut impl FnMut(&Progress),
     ) -> Result<PlanResult, ProcessError> {
         let started = Instant::now();
@@ -721,7 +731,6 @@ impl WarmSupervisor {
                 &[((), control_in.wakeup()), ((), model_in.wakeup())],
                 Some(TICK),
             )?;
-            let mut model: Option<pushgrasp_core::ObjectModel> = None;
             let mut deadline_sent = false;
             let mut last_check = Instant::now();
             let stall_limit = self
@@ -746,7 +755,7 @@ impl WarmSupervisor {
                         && message.header.run_id == run.run_info.run_id
                         && plan.admit(&message, &bytes)?
                     {
-                        model = m.to_model().ok();
+                        *model = m.to_model().ok();
                         last_news = Instant::now();
                         log_scene(plan, model.as_ref(), None)?;
                     }

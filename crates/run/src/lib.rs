@@ -117,6 +117,10 @@ pub struct Finished {
     pub leftovers: Vec<PathBuf>,
     /// Why the aggregator stopped sampling: all folded, the stop rule, or the deadline.
     pub stop: Option<StopReason>,
+    /// The object model the run planned with, when the driver has it at hand
+    /// ([`Mode::Station`]: the warm supervisor decodes the published one). `None`
+    /// otherwise: build it from the request.
+    pub model: Option<pushgrasp_core::ObjectModel>,
 }
 
 /// Why a run failed.
@@ -173,6 +177,7 @@ impl Run {
                         stopped_workers: Vec::new(),
                         leftovers: Vec::new(),
                         stop: o.stop,
+                        model: None,
                     })
                     .map_err(|e| match e {
                         RunError::Cancelled => RunFailure::Cancelled,
@@ -200,6 +205,7 @@ impl Run {
                         stopped_workers: s.stopped_workers,
                         leftovers: s.leftovers,
                         stop: s.stop,
+                        model: None,
                     })
                     .map_err(|e| match e {
                         ProcessError::Cancelled => RunFailure::Cancelled,

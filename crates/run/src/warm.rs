@@ -176,6 +176,7 @@ impl WarmPipeline {
             stopped_workers: Vec::new(),
             leftovers: Vec::new(),
             stop: served.stop,
+            model: served.model,
         })
     }
 

@@ -313,7 +313,7 @@ fn serve(
     stop: &AtomicBool,
 ) {
     type Active = ActiveRequest<ipc::Service, [u8], (), [u8], ()>;
-    let (answers_tx, answers_rx) = mpsc::channel::<(u64, StationResponse)>();
+    let (answers_tx, answers_rx) = mpsc::channel::<(u64, Arc<StationResponse>)>();
     let mut pending: HashMap<u64, Active> = HashMap::new();
     let mut next_token = 0u64;
     let mut last_cleanup = Instant::now();

@@ -120,7 +120,8 @@ impl Interface {
 }
 
 /// Receives the one answer to a submitted request (from any thread).
-pub type Reply = Box<dyn FnOnce(StationResponse) + Send>;
+/// Shared: the station keeps each answer (for `GET /v1/runs/{id}`) as it is handed on.
+pub type Reply = Box<dyn FnOnce(Arc<StationResponse>) + Send>;
 
 struct Queued {
     call: PlanCall,
@@ -141,7 +142,7 @@ struct State {
     running: Option<Running>,
     closing: bool,
     /// Answers by run id, oldest first in `answer_order`.
-    answers: HashMap<String, StationResponse>,
+    answers: HashMap<String, Arc<StationResponse>>,
     answer_order: VecDeque<String>,
     /// Request id -> run id of its answer.
     by_request: HashMap<String, String>,
@@ -301,9 +302,9 @@ impl Station {
             StationRequest::Plan(call) => self.shared.submit_plan(*call, interface, reply),
             StationRequest::Cancel { request_id } => {
                 let found = self.shared.cancel(&request_id);
-                reply(StationResponse::Cancelled { request_id, found });
+                reply(Arc::new(StationResponse::Cancelled { request_id, found }));
             }
-            StationRequest::Status => reply(StationResponse::Status(self.status())),
+            StationRequest::Status => reply(Arc::new(StationResponse::Status(self.status()))),
         }
     }
 
@@ -329,7 +330,7 @@ impl Station {
     pub fn answer(&self, id: &str) -> Option<StationResponse> {
         let state = self.shared.lock();
         let run_id = state.by_request.get(id).map_or(id, String::as_str);
-        state.answers.get(run_id).cloned()
+        state.answers.get(run_id).map(|a| StationResponse::clone(a))
     }
 
     /// What `station status` shows.
@@ -447,7 +448,7 @@ impl Shared {
             "received",
             serde_json::json!({ "request_id": call.request_id, "interface": interface.label() }),
         );
-        let key = cache_key(&call);
+        let key = (self.config.cache_entries > 0).then(|| cache_key(&call));
         let mut state = self.lock();
         if state.closing {
             drop(state);
@@ -460,7 +461,7 @@ impl Shared {
                 "the station is shutting down".into(),
             );
         }
-        if let Some((planned, run_id)) = state.cache.get(&key) {
+        if let Some((planned, run_id)) = key.and_then(|key| state.cache.get(&key)) {
             drop(state);
             self.cache_hits.fetch_add(1, Ordering::Relaxed);
             let queued = Queued {
@@ -515,13 +516,13 @@ impl Shared {
                 "outcome": outcome, "message": message,
             }),
         );
-        reply(StationResponse::Error {
+        reply(Arc::new(StationResponse::Error {
             request_id,
             kind,
             code: kind.exit_code(),
             retry_after_ms: (kind == ErrorKind::Busy).then(|| BUSY_RETRY.as_millis() as u64),
             message,
-        });
+        }));
     }
 
     fn cancel(&self, request_id: &str) -> bool {
@@ -623,7 +624,8 @@ impl Shared {
         }
         match outcome {
             Ok(planned) => {
-                if !planned.deadline_hit {
+                // The document is large: copied only for a cache that keeps it.
+                if !planned.deadline_hit && self.config.cache_entries > 0 {
                     let key = cache_key(&queued.call);
                     self.lock().cache.put(key, planned.clone(), run_id.clone());
                 }
@@ -682,12 +684,12 @@ impl Shared {
         });
         self.journal(&line);
         event("answered", line);
-        let response = StationResponse::Planned {
+        let response = Arc::new(StationResponse::Planned {
             request_id: request_id.clone(),
             result: planned.result,
             text: planned.text,
             station: block,
-        };
+        });
         let answer_id = if cached {
             format!("{run_id}+{request_id}")
         } else {
@@ -709,13 +711,13 @@ impl Shared {
         });
         self.journal(&line);
         event("answered", line);
-        let response = StationResponse::Error {
+        let response = Arc::new(StationResponse::Error {
             request_id: request_id.to_string(),
             kind: failure.kind,
             code: failure.kind.exit_code(),
             message: failure.message,
             retry_after_ms: None,
-        };
+        });
         self.keep_answer(
             format!("failed+{request_id}"),
             request_id.to_string(),
@@ -724,7 +726,7 @@ impl Shared {
         (queued.reply)(response);
     }
 
-    fn keep_answer(&self, id: String, request_id: String, response: StationResponse) {
+    fn keep_answer(&self, id: String, request_id: String, response: Arc<StationResponse>) {
         let mut state = self.lock();
         state.by_request.insert(request_id, id.clone());
         if state.answers.insert(id.clone(), response).is_none() {
