@@ -161,14 +161,15 @@ impl AggregateStage {
                         stage: "aggregate",
                         detail: e.to_string(),
                     })?;
-                    // At a round's end the policy decides the next one (or to stop).
+                    // At a round's end the policy decides the next one, or
+                    // (with lookahead) the one after it, or to stop.
                     let decided = fold.allocations().len();
-                    let next = fold.allocation().cloned();
-                    if let Some(a) = next
-                        && fold.allocations().len() > decided
-                    {
-                        out.push(allocation_event(&state.model_id, &a));
-                    }
+                    fold.allocation();
+                    out.extend(
+                        fold.allocations()[decided..]
+                            .iter()
+                            .map(|a| allocation_event(&state.model_id, a)),
+                    );
                 }
             }
             if state.fold.is_done() {
@@ -309,11 +310,16 @@ impl StageMachine for AggregateStage {
                     last_progress: 0,
                 };
                 self.finished = false;
-                // An adaptive run's first decision, or (no candidates) its end.
+                // An adaptive run's first decisions (the first round and
+                // those decided ahead with it), or (no candidates) its end.
                 let mut out = Vec::new();
                 if let Fold::Adaptive(fold) = &mut state.fold {
                     match fold.allocation() {
-                        Some(a) => out.push(allocation_event(&state.model_id, a)),
+                        Some(_) => out.extend(
+                            fold.allocations()
+                                .iter()
+                                .map(|a| allocation_event(&state.model_id, a)),
+                        ),
                         None => {
                             self.finished = true;
                             out = state.conclude();

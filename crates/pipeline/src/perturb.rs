@@ -10,9 +10,11 @@
 //! work reappears or the run ends, so nothing polls.
 //!
 //! Under an adaptive allocation policy the perturb stage issues only what
-//! the aggregator's latest [`Allocation`] covers: leases never cross a
-//! round's end, each carries the round's grasp subset, and requests wait
-//! (parked) for the next decision.
+//! the aggregator's decisions ([`Allocation`]) cover: leases never cross a
+//! round's end, each carries its round's grasp subset, and requests wait
+//! (parked) for the next decision. A policy with lookahead decides a round
+//! before the previous one is folded, so several decided rounds may wait
+//! here to be issued, in order.
 //!
 //! A worker may keep several requests open (the run's `leases_per_worker`):
 //! it then holds several leases, and parked requests are served one at a
@@ -86,7 +88,7 @@ struct Pending {
     grasps: Option<Vec<u32>>,
 }
 
-/// What an adaptive run may issue now: the latest decision's round.
+/// A decided round of an adaptive run.
 #[derive(Debug, Clone)]
 struct Round {
     k_end: u64,
@@ -112,9 +114,15 @@ pub struct PerturbStage {
     folded: u64,
     requeued: VecDeque<Pending>,
     /// Whether the run's policy is adaptive: then nothing is issued beyond
-    /// `round`, the latest [`Allocation`].
+    /// the decided rounds.
     adaptive: bool,
-    round: Option<Round>,
+    /// The decided rounds not yet wholly issued, in order, and the end of
+    /// the last one decided (what stays decided when the queue is empty).
+    rounds: VecDeque<Round>,
+    decided_end: u64,
+    /// Perturbations in the next round the policy will decide (its schedule's
+    /// length after the last decided round's): how far an adaptive run draws ahead.
+    next_round_length: u64,
     /// Requests that wait for work or the end, per worker.
     parked: BTreeMap<u32, u32>,
     /// Perturbations from `next_k` on, drawn ahead of their lease while the
@@ -140,7 +148,9 @@ impl PerturbStage {
             folded: 0,
             requeued: VecDeque::new(),
             adaptive: false,
-            round: None,
+            rounds: VecDeque::new(),
+            decided_end: 0,
+            next_round_length: 0,
             parked: BTreeMap::new(),
             drawn: BTreeMap::new(),
             next_lease: 0,
@@ -165,10 +175,9 @@ impl PerturbStage {
 
     /// One past the last perturbation that may be issued now.
     fn issuable_end(&self) -> u64 {
-        match (&self.round, self.adaptive) {
-            (_, false) => self.limit,
-            (Some(r), true) => r.k_end.min(self.limit),
-            (None, true) => 0,
+        match self.adaptive {
+            false => self.limit,
+            true => self.decided_end.min(self.limit),
         }
     }
 
@@ -184,11 +193,15 @@ impl PerturbStage {
             r
         } else if self.has_fresh_work() {
             let start = self.next_k;
-            let (size, grasps) = match &self.round {
-                Some(r) if self.adaptive => (r.lease_size, r.grasps.clone()),
-                _ => (self.config.batch_size, None),
+            // Rounds wholly issued are done with.
+            while self.rounds.front().is_some_and(|r| r.k_end <= start) {
+                self.rounds.pop_front();
+            }
+            let (end, grasps) = match self.rounds.front() {
+                Some(r) if self.adaptive => ((start + r.lease_size).min(r.k_end), r.grasps.clone()),
+                _ => (start + self.config.batch_size, None),
             };
-            self.next_k = (start + size).min(self.issuable_end());
+            self.next_k = end.min(self.issuable_end());
             Pending {
                 k_start: start,
                 k_end: self.next_k,
@@ -239,10 +252,19 @@ impl PerturbStage {
         }))
     }
 
-    /// How far ahead of `next_k` perturbations are drawn: two leases for every worker.
+    /// How far ahead of `next_k` perturbations are drawn: two leases for
+    /// every worker, and under an adaptive policy the rest of the decided
+    /// rounds and the whole next one, so that the leases of a round go out
+    /// drawn as soon as it is decided (drawing them then kept the workers
+    /// waiting at every round's start).
     fn draw_ahead_end(&self) -> u64 {
         let ahead = 2 * self.config.batch_size.max(1) * u64::from(self.config.workers.max(1));
-        self.limit.min(self.next_k.saturating_add(ahead))
+        let leases = self.next_k.saturating_add(ahead);
+        let rounds = match self.adaptive {
+            true => self.decided_end.saturating_add(self.next_round_length),
+            false => 0,
+        };
+        self.limit.min(leases.max(rounds))
     }
 
     /// Every perturbation of the run is issued and accounted for. Never before the model:
@@ -324,21 +346,28 @@ impl PerturbStage {
     }
 
     /// Takes the policy's decision for its round: the perturbations up to
-    /// its end may now be issued, with its grasps.
+    /// its end may be issued, with its grasps, once the rounds before it are.
     fn allocate(&mut self, a: &Allocation) {
         let ours = self.model.as_ref().is_some_and(|(id, _)| *id == a.model_id);
         // Decisions arrive in round order; an older one (a repeat) changes nothing.
-        if !ours || !self.adaptive || self.round.as_ref().is_some_and(|r| r.k_end >= a.k_end) {
+        if !ours || !self.adaptive || self.decided_end >= a.k_end {
             return;
         }
         let length = a.k_end.saturating_sub(a.k_start);
         let workers = u64::from(self.config.workers.max(1));
-        self.next_k = self.next_k.max(a.k_start);
+        // Rounds are consecutive; were one ever skipped, issue from this one.
+        if self.next_k >= self.decided_end {
+            self.next_k = self.next_k.max(a.k_start);
+        }
+        self.decided_end = a.k_end;
+        if let Some((_, model)) = &self.model {
+            self.next_round_length = model.params.policy.next_round_length(length);
+        }
         // One lease per worker, whatever the batch size: every further lease
         // of a round costs a request and an answer between threads or
         // processes, and the round ends only when its last lease is folded.
         let per_worker = length.div_ceil(workers).max(1);
-        self.round = Some(Round {
+        self.rounds.push_back(Round {
             k_end: a.k_end,
             grasps: a.grasps.clone(),
             lease_size: if self.config.protocol >= 2 {

@@ -35,6 +35,8 @@ fn every_policy_gives_the_direct_planners_result_for_1_2_and_4_workers() {
         ("hook_bracket", "gittins:arms=4", 5),
         ("rectangle", "prune:round=2,growth=1", 6),
         ("l_bracket", "thompson:arms=3,growth=2", 7),
+        ("l_bracket", "prune:round=4,lookahead=1", 1),
+        ("plug", "thompson:round=3,arms=4,lookahead=2", 3),
     ] {
         let params = params(policy, 60, seed);
         let req = request(shape, params.clone());
@@ -80,10 +82,17 @@ fn fixed_keeps_the_plain_fold_and_logs_no_allocation() {
 
 #[test]
 fn an_adaptive_recording_verifies_and_its_leases_carry_the_decided_subsets() {
+    // Deciding each round as it starts, and one round ahead.
+    for policy in ["prune:round=5", "prune:round=5,lookahead=1"] {
+        recording_verifies_with_leases_inside_decided_rounds(policy);
+    }
+}
+
+fn recording_verifies_with_leases_inside_decided_rounds(policy: &str) {
     let tmp = tempfile::tempdir().unwrap();
     let params = PlanParams {
         stop_rule: StopRule::moving_window(),
-        ..params("prune:round=5", 80, 11)
+        ..params(policy, 80, 11)
     };
     let req = request("tabbed_bracket", params.clone());
     let out = run_in_process(req, &config("v", &params, 2, Some(tmp.path())), |_| {}).unwrap();
@@ -181,10 +190,11 @@ fn live_policies() -> impl Strategy<Value = String> {
         1u32..8,
         prop_oneof![Just(1.0), Just(1.25), 1.0..2.5f64],
         2u32..6,
+        0u32..=2,
     )
-        .prop_map(|(name, round, growth, arms)| match name {
-            "prune" => format!("prune:round={round},growth={growth}"),
-            _ => format!("{name}:round={round},growth={growth},arms={arms}"),
+        .prop_map(|(name, round, growth, arms, lookahead)| match name {
+            "prune" => format!("prune:round={round},growth={growth},lookahead={lookahead}"),
+            _ => format!("{name}:round={round},growth={growth},arms={arms},lookahead={lookahead}"),
         })
 }
 

@@ -191,8 +191,14 @@ pub struct Allocator {
     survivors: Vec<bool>,
     pruned_after_round: Vec<Option<u64>>,
     allocations: Vec<Allocation>,
+    /// The index in `allocations` of the round covering `next_k`
+    /// (`allocations.len()` before it is decided).
+    current: usize,
     convergence: Convergence,
     stopped: Option<StopReason>,
+    /// A decision made ahead (`lookahead`) said to stop: the run ends when
+    /// the fold reaches this perturbation, the end of the rounds decided before.
+    stop_ahead: Option<(u64, StopReason)>,
     /// Confidence level `beta` of every bound (see `docs/algorithm.md`).
     beta: f64,
     gittins: Option<Arc<GittinsTable>>,
@@ -238,8 +244,10 @@ impl Allocator {
             survivors: vec![true; grasps],
             pruned_after_round: vec![None; grasps],
             allocations: Vec::new(),
+            current: 0,
             convergence: Convergence::default(),
             stopped: (grasps == 0).then_some(StopReason::NoCandidates),
+            stop_ahead: None,
             beta,
             gittins,
             lower_bound: vec![0.0; grasps],
@@ -293,43 +301,97 @@ impl Allocator {
 
     /// The allocation covering perturbation [`Allocator::next_k`], deciding a
     /// new round when the previous one is used up; `None` when the run is over.
+    ///
+    /// With the policy's `lookahead` at `L`, the rounds up to `r + L` are
+    /// decided as soon as round `r` covers `next_k`, i.e. when the fold
+    /// reaches round `r`'s first perturbation (the counts then are those
+    /// folded through round `r - 1`); rounds `0..=L` are decided before any
+    /// data and evaluate every grasp.
     pub fn allocation(&mut self) -> Option<&Allocation> {
+        self.settle_stop_ahead();
         if self.is_done() {
             return None;
         }
-        let covered = self
+        while self
             .allocations
-            .last()
-            .is_some_and(|a| a.k_end > self.next_k);
-        if !covered {
-            let round = self.allocations.len() as u64;
-            match self.decide(round) {
-                Err(reason) => {
-                    self.stopped = Some(reason);
-                    return None;
-                }
-                Ok(grasps) => {
-                    let k_end = match self.policy {
-                        Policy::Fixed => self.limit,
-                        _ => {
-                            let length = self.next_round_length.min(self.budget_perturbations(
+            .get(self.current)
+            .is_some_and(|a| a.k_end <= self.next_k)
+        {
+            self.current += 1;
+        }
+        if self.current == self.allocations.len() && !self.decide_next() {
+            self.settle_stop_ahead();
+            return None;
+        }
+        let ahead = self.current + self.policy.lookahead() as usize;
+        while self.allocations.len() <= ahead
+            && self.stop_ahead.is_none()
+            && self
+                .allocations
+                .last()
+                .is_some_and(|a| a.k_end < self.limit)
+        {
+            self.decide_next();
+        }
+        self.allocations.get(self.current)
+    }
+
+    /// Decides the round after the last decided one; `false` when the policy
+    /// says to stop instead (then the run ends where the decided rounds end).
+    fn decide_next(&mut self) -> bool {
+        let round = self.allocations.len() as u64;
+        let k_start = self.allocations.last().map_or(self.next_k, |a| a.k_end);
+        match self.decide(round) {
+            Err(reason) => {
+                self.stop_ahead = Some((k_start, reason));
+                false
+            }
+            Ok(grasps) => {
+                let k_end = match self.policy {
+                    Policy::Fixed => self.limit,
+                    _ => {
+                        let length =
+                            self.next_round_length.min(self.budget_perturbations(
                                 grasps.as_ref().map_or(self.grasps, Vec::len),
                             ));
-                            self.next_round_length =
-                                self.policy.next_round_length(self.next_round_length);
-                            (self.next_k + length).min(self.limit)
-                        }
-                    };
-                    self.allocations.push(Allocation {
-                        round,
-                        k_start: self.next_k,
-                        k_end,
-                        grasps,
-                    });
-                }
+                        self.next_round_length =
+                            self.policy.next_round_length(self.next_round_length);
+                        (k_start + length).min(self.limit)
+                    }
+                };
+                self.allocations.push(Allocation {
+                    round,
+                    k_start,
+                    k_end,
+                    grasps,
+                });
+                true
             }
         }
-        self.allocations.last()
+    }
+
+    /// Ends the run once the fold has reached a stop decided ahead.
+    fn settle_stop_ahead(&mut self) {
+        if let Some((k, reason)) = self.stop_ahead
+            && self.next_k >= k
+            && self.stopped.is_none()
+        {
+            self.stopped = Some(reason);
+        }
+    }
+
+    /// Evaluations folded plus those the decided rounds still hold for the
+    /// perturbations not yet folded: what a decision made ahead may count
+    /// as spent (with no lookahead, just the folded ones).
+    fn committed_evaluations(&self) -> u64 {
+        let ahead: u64 = self.allocations[self.current.min(self.allocations.len())..]
+            .iter()
+            .map(|a| {
+                let left = a.k_end.saturating_sub(a.k_start.max(self.next_k));
+                left * a.len(self.grasps) as u64
+            })
+            .sum();
+        self.evaluations + ahead
     }
 
     /// Folds the verdicts of perturbation `next_k()`, one per grasp of its
@@ -338,7 +400,7 @@ impl Allocator {
         let k = self.next_k;
         let grasps = self.grasps;
         self.allocation().ok_or(AllocationError::Done)?;
-        let Some(allocation) = self.allocations.last() else {
+        let Some(allocation) = self.allocations.get(self.current) else {
             return Err(AllocationError::Done);
         };
         let expected = allocation.len(grasps);
@@ -382,6 +444,7 @@ impl Allocator {
         if self.next_k < self.limit && self.stop_rule_fires() {
             self.stopped = Some(StopReason::StopRule);
         }
+        self.settle_stop_ahead();
         Ok(())
     }
 
@@ -425,7 +488,7 @@ impl Allocator {
             return u64::MAX;
         };
         let allowed = budget * (self.limit * self.grasps as u64) as f64;
-        let left = (allowed - self.evaluations as f64).max(0.0);
+        let left = (allowed - self.committed_evaluations() as f64).max(0.0);
         ((left / width.max(1) as f64).ceil() as u64).max(1)
     }
 
@@ -526,6 +589,17 @@ impl Allocator {
             return Ok(None);
         }
         self.refresh_bounds();
+        let fixed = (self.limit * self.grasps as u64) as f64;
+        if let Some(budget) = self.policy.budget()
+            && self.committed_evaluations() as f64 >= budget * fixed
+        {
+            return Err(StopReason::Budget);
+        }
+        // The rounds decided with round 0, before any data (`lookahead`),
+        // give every grasp its first evaluations too.
+        if round <= u64::from(self.policy.lookahead()) {
+            return Ok(None);
+        }
         let all = 0..self.grasps;
         match self.policy {
             Policy::Fixed => Ok(None),
@@ -572,13 +646,9 @@ impl Allocator {
                 chosen.dedup();
                 Ok(Some(chosen))
             }
-            Policy::Thompson { arms, budget, .. }
-            | Policy::Ucb { arms, budget, .. }
-            | Policy::Gittins { arms, budget, .. } => {
-                let fixed = (self.limit * self.grasps as u64) as f64;
-                if self.evaluations as f64 >= budget * fixed {
-                    return Err(StopReason::Budget);
-                }
+            Policy::Thompson { arms, .. }
+            | Policy::Ucb { arms, .. }
+            | Policy::Gittins { arms, .. } => {
                 let (best, _) = self.best();
                 if self.separated(best, all) {
                     return Err(StopReason::Separated);

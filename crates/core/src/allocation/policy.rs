@@ -34,6 +34,15 @@ pub enum Policy {
         /// parameter existed) is not serialised, so older runs replay unchanged.
         #[serde(default, skip_serializing_if = "is_false")]
         per_bound: bool,
+        /// Rounds decided ahead of the fold: the decision for round `r +
+        /// lookahead` is made when round `r` starts, from the counts folded
+        /// through round `r - 1`, so the workers need not wait for the fold
+        /// of the round they just finished. `None` (not given, and every run
+        /// recorded before it existed) decides as 0, round `r` when it
+        /// starts, and is neither serialised nor written in the policy's
+        /// text, so those runs replay unchanged.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        lookahead: Option<u32>,
     },
     /// LUCB with Chernoff (KL) bounds: each round evaluates the empirical best
     /// and the `arms - 1` other grasps with the highest upper bounds; stops
@@ -45,6 +54,9 @@ pub enum Policy {
         round: u32,
         #[serde(default = "constant_rounds")]
         growth: f64,
+        /// Rounds decided ahead of the fold, as for `prune`.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        lookahead: Option<u32>,
     },
     /// Beta-Bernoulli Thompson sampling: each round evaluates the `arms`
     /// grasps with the largest posterior draws.
@@ -57,6 +69,9 @@ pub enum Policy {
         round: u32,
         #[serde(default = "constant_rounds")]
         growth: f64,
+        /// Rounds decided ahead of the fold, as for `prune`.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        lookahead: Option<u32>,
     },
     /// KL-UCB: each round evaluates the `arms` grasps with the highest KL
     /// upper confidence index at level `ln t` (t: evaluations so far).
@@ -68,6 +83,9 @@ pub enum Policy {
         round: u32,
         #[serde(default = "constant_rounds")]
         growth: f64,
+        /// Rounds decided ahead of the fold, as for `prune`.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        lookahead: Option<u32>,
     },
     /// Gittins index for Beta-Bernoulli arms with discount `gamma`: each
     /// round evaluates the `arms` grasps with the highest indices.
@@ -80,6 +98,9 @@ pub enum Policy {
         round: u32,
         #[serde(default = "constant_rounds")]
         growth: f64,
+        /// Rounds decided ahead of the fold, as for `prune`.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        lookahead: Option<u32>,
     },
 }
 
@@ -96,6 +117,9 @@ pub struct PolicyParseError {
 /// one a moment the workers wait for the aggregator), while the early rounds,
 /// where most grasps are dropped, stay short.
 pub const PRUNE_GROWTH: f64 = 1.25;
+
+/// The largest `lookahead` accepted.
+pub const MAX_LOOKAHEAD: u32 = 3;
 
 /// The `growth` of runs recorded before rounds could grow.
 fn constant_rounds() -> f64 {
@@ -138,6 +162,9 @@ impl Policy {
         // and long late rounds lock them on the wrong few (see
         // docs/algorithm.md), so they keep constant rounds by default.
         let (growth, bandit_growth) = (PRUNE_GROWTH, 1.0);
+        // No look-ahead unless asked for (`lookahead=1`): deciding a round
+        // ahead costs evaluations (README, "Adaptive allocation").
+        let lookahead = None;
         Some(match name {
             "fixed" => Policy::Fixed,
             "prune" => Policy::Prune {
@@ -146,6 +173,7 @@ impl Policy {
                 round,
                 growth,
                 per_bound: false,
+                lookahead,
             },
             "lucb" => Policy::Lucb {
                 epsilon,
@@ -153,6 +181,7 @@ impl Policy {
                 arms: 2,
                 round,
                 growth: bandit_growth,
+                lookahead,
             },
             "thompson" => Policy::Thompson {
                 arms: 10,
@@ -161,6 +190,7 @@ impl Policy {
                 delta,
                 round,
                 growth: bandit_growth,
+                lookahead,
             },
             "ucb" => Policy::Ucb {
                 arms: 10,
@@ -169,6 +199,7 @@ impl Policy {
                 delta,
                 round,
                 growth: bandit_growth,
+                lookahead,
             },
             "gittins" => Policy::Gittins {
                 gamma: 0.9,
@@ -178,6 +209,7 @@ impl Policy {
                 delta,
                 round,
                 growth: bandit_growth,
+                lookahead,
             },
             _ => return None,
         })
@@ -212,6 +244,24 @@ impl Policy {
     /// How much longer each round is than the previous one (1 for `fixed`).
     pub fn growth(&self) -> f64 {
         self.schedule().1
+    }
+
+    /// Rounds decided ahead of the fold (0 for `fixed` and for runs recorded
+    /// before the parameter existed).
+    pub fn lookahead(&self) -> u32 {
+        self.stored_lookahead().unwrap_or(0)
+    }
+
+    /// The `lookahead` as given or recorded (`None`: not given).
+    fn stored_lookahead(&self) -> Option<u32> {
+        match *self {
+            Policy::Fixed => None,
+            Policy::Prune { lookahead, .. }
+            | Policy::Lucb { lookahead, .. }
+            | Policy::Thompson { lookahead, .. }
+            | Policy::Ucb { lookahead, .. }
+            | Policy::Gittins { lookahead, .. } => lookahead,
+        }
     }
 
     /// The length of the round after one of `length` perturbations:
@@ -301,6 +351,12 @@ impl Policy {
                 "growth must lie in [1, {MAX_GROWTH}] (got {growth})"
             ));
         }
+        if self.lookahead() > MAX_LOOKAHEAD {
+            return Err(format!(
+                "lookahead must lie in [0, {MAX_LOOKAHEAD}] rounds (got {})",
+                self.lookahead()
+            ));
+        }
         if let Some(budget) = self.budget()
             && !(budget > 0.0 && budget <= 1.0)
         {
@@ -383,6 +439,14 @@ impl Policy {
                 | Policy::Gittins { budget, .. },
                 "budget",
             ) => *budget = number()?,
+            (
+                Policy::Prune { lookahead, .. }
+                | Policy::Lucb { lookahead, .. }
+                | Policy::Thompson { lookahead, .. }
+                | Policy::Ucb { lookahead, .. }
+                | Policy::Gittins { lookahead, .. },
+                "lookahead",
+            ) => *lookahead = Some(count()?),
             (Policy::Gittins { gamma, .. }, "gamma") => *gamma = number()?,
             (Policy::Prune { per_bound, .. }, "bounds") => {
                 *per_bound = match value {
@@ -436,31 +500,35 @@ impl FromStr for Policy {
 }
 
 impl fmt::Display for Policy {
-    /// The canonical form, with every parameter (parses back to the same policy).
+    /// The canonical form, with every parameter given (parses back to the
+    /// same policy); `lookahead` only when it was given, so the text of a
+    /// policy without it is what it was before the parameter existed.
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match *self {
-            Policy::Fixed => write!(f, "fixed"),
+            Policy::Fixed => return write!(f, "fixed"),
             Policy::Prune {
                 epsilon,
                 delta,
                 round,
                 growth,
                 per_bound,
+                ..
             } => write!(
                 f,
                 "prune:epsilon={epsilon},delta={delta},round={round},growth={growth}{}",
                 if per_bound { ",bounds=each" } else { "" }
-            ),
+            )?,
             Policy::Lucb {
                 epsilon,
                 delta,
                 arms,
                 round,
                 growth,
+                ..
             } => write!(
                 f,
                 "lucb:epsilon={epsilon},delta={delta},arms={arms},round={round},growth={growth}"
-            ),
+            )?,
             Policy::Thompson {
                 arms,
                 budget,
@@ -468,10 +536,11 @@ impl fmt::Display for Policy {
                 delta,
                 round,
                 growth,
+                ..
             } => write!(
                 f,
                 "thompson:arms={arms},budget={budget},epsilon={epsilon},delta={delta},round={round},growth={growth}"
-            ),
+            )?,
             Policy::Ucb {
                 arms,
                 budget,
@@ -479,10 +548,11 @@ impl fmt::Display for Policy {
                 delta,
                 round,
                 growth,
+                ..
             } => write!(
                 f,
                 "ucb:arms={arms},budget={budget},epsilon={epsilon},delta={delta},round={round},growth={growth}"
-            ),
+            )?,
             Policy::Gittins {
                 gamma,
                 arms,
@@ -491,10 +561,15 @@ impl fmt::Display for Policy {
                 delta,
                 round,
                 growth,
+                ..
             } => write!(
                 f,
                 "gittins:gamma={gamma},arms={arms},budget={budget},epsilon={epsilon},delta={delta},round={round},growth={growth}"
-            ),
+            )?,
+        }
+        match self.stored_lookahead() {
+            Some(lookahead) => write!(f, ",lookahead={lookahead}"),
+            None => Ok(()),
         }
     }
 }

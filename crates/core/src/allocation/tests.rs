@@ -33,8 +33,9 @@ fn policies() -> impl Strategy<Value = Policy> {
         0.0..3.0f64,
         prop_oneof![Just(1.0), 1.0..2.0f64],
         any::<bool>(),
+        0..=2u32,
     )
-        .prop_map(|(i, round, epsilon, growth, each_bound)| {
+        .prop_map(|(i, round, epsilon, growth, each_bound, lookahead)| {
             let p = Policy::with_defaults(POLICY_NAMES[i]).unwrap();
             let bounds = match p {
                 Policy::Prune { .. } if each_bound => ",bounds=each",
@@ -43,7 +44,7 @@ fn policies() -> impl Strategy<Value = Policy> {
             match p {
                 Policy::Fixed => p,
                 _ => format!(
-                    "{}:round={round},epsilon={epsilon},growth={growth}{bounds}",
+                    "{}:round={round},epsilon={epsilon},growth={growth},lookahead={lookahead}{bounds}",
                     p.name()
                 )
                 .parse()
@@ -140,8 +141,65 @@ proptest! {
     }
 }
 
+/// `policy` as a run recorded before `lookahead` existed stores it.
+fn without_lookahead(policy: Policy) -> Policy {
+    let mut stored = serde_json::to_value(policy).unwrap();
+    if let Some(fields) = stored.as_object_mut() {
+        fields.remove("lookahead");
+    }
+    serde_json::from_value(stored).unwrap()
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(64))]
+
+    #[test]
+    fn lookahead_zero_decides_as_runs_recorded_before_it(p in probabilities(), seed in 0u64..1000, policy in policies()) {
+        let m = synthetic(&p, 300, seed);
+        let order = replication_order(300, seed, 3);
+        let zero: Policy = match policy {
+            Policy::Fixed => policy,
+            _ => format!("{policy},lookahead=0").parse().unwrap(),
+        };
+        let old = without_lookahead(policy);
+        prop_assert_eq!(old.lookahead(), 0);
+        let a = simulate(zero, &m, &order, 300, seed, StopRule::Fixed).unwrap();
+        let b = simulate(old, &m, &order, 300, seed, StopRule::Fixed).unwrap();
+        prop_assert_eq!(&a.allocations, &b.allocations);
+        prop_assert_eq!(&a.convergence, &b.convergence);
+        prop_assert_eq!((a.best, a.evaluations, a.stop), (b.best, b.evaluations, b.stop));
+        // The old text form is kept: no `lookahead` in it.
+        prop_assert!(!b.policy.contains("lookahead"));
+    }
+
+    #[test]
+    fn a_decision_made_ahead_ignores_the_rounds_in_flight(p in probabilities(), seed in 0u64..1000, policy in policies(), cut in 0u64..300) {
+        // Round `j` is decided when round `j - lookahead` starts: with every
+        // verdict from `cut` on flipped, the decisions made before the fold
+        // passed `cut` stay as they were.
+        let m = synthetic(&p, 300, seed);
+        let order = replication_order(300, seed, 4);
+        let mut flipped = VerdictMatrix::new(p.len());
+        for (k, &row) in order.iter().enumerate() {
+            let flags: Vec<bool> = (0..p.len())
+                .map(|g| m.success(row, g) != (k as u64 >= cut))
+                .collect();
+            flipped.push(&flags).unwrap();
+        }
+        let first = simulate(policy, &m, &order, 300, seed, StopRule::Fixed).unwrap();
+        let second = simulate(policy, &flipped, &(0..300).collect::<Vec<_>>(), 300, seed, StopRule::Fixed).unwrap();
+        let lookahead = policy.lookahead() as usize;
+        for (j, a) in first.allocations.iter().enumerate() {
+            let decided_at = j.checked_sub(lookahead).map_or(0, |i| first.allocations[i].k_start);
+            if decided_at <= cut {
+                prop_assert_eq!(Some(a), second.allocations.get(j), "round {}", j);
+            }
+        }
+        // Rounds decided before any data evaluate every grasp.
+        for a in first.allocations.iter().take(lookahead + 1) {
+            prop_assert_eq!(&a.grasps, &None);
+        }
+    }
 
     #[test]
     fn rounds_grow_by_their_factor_and_budgets_are_kept_to_one_perturbation(
