@@ -19,7 +19,10 @@
 //! slowest input's time.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 
-use std::path::{Path, PathBuf};
+mod common;
+use common::ScratchDir;
+
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
@@ -142,10 +145,8 @@ fn shape_text() -> impl Strategy<Value = String> {
     ]
 }
 
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("pushgrasp-fuzz-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+fn temp_dir(name: &str) -> ScratchDir {
+    ScratchDir::new(&format!("fuzz-{name}"))
 }
 
 /// Runs `pushgrasp args`, whose input is the file `input`: whether it was accepted (exit
@@ -195,7 +196,8 @@ fn run_case(args: &[&str], input: &Path) -> bool {
 #[test]
 fn fuzz_shape_files_and_polygon_validation() {
     let total = cases("PUSHGRASP_FUZZ_POLYGONS", 400);
-    let input = temp_dir("shapes").join("case.json");
+    let dir = temp_dir("shapes");
+    let input = dir.join("case.json");
     let plan = [
         "plan",
         "--in-process",

@@ -1,7 +1,9 @@
 //! Pictures and photos through the command line.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 
-use std::path::PathBuf;
+mod common;
+use common::ScratchDir;
+
 use std::process::{Command, Output};
 
 fn pushgrasp(args: &[&str]) -> Output {
@@ -17,11 +19,8 @@ fn pushgrasp(args: &[&str]) -> Output {
     o
 }
 
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("pushgrasp-pic-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+fn temp_dir(name: &str) -> ScratchDir {
+    ScratchDir::new(&format!("pic-{name}"))
 }
 
 fn count(svg: &str, needle: &str) -> usize {

@@ -4,6 +4,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 
 mod common;
+use common::ScratchDir;
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
@@ -15,11 +16,8 @@ use pushgrasp_ipc::Prefix;
 use pushgrasp_pipeline::replay::{load_run, verify};
 use pushgrasp_run::{Mode, Run, RunFailure, WarmConfig, WarmHandle, WarmPipeline};
 
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("pushgrasp-warm-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+fn temp_dir(name: &str) -> ScratchDir {
+    ScratchDir::new(&format!("warm-{name}"))
 }
 
 fn params(seed: u64, perturbations: usize) -> PlanParams {
@@ -137,7 +135,7 @@ fn many_runs_on_one_warm_pipeline_equal_the_planner_and_replay() {
         for (i, (shape, params)) in cases.into_iter().enumerate() {
             let request = request(shape, params);
             let mut one = run(&format!("many-{workers}-{i}"), request.clone(), workers);
-            one.record_dir = Some(dir.clone());
+            one.record_dir = Some(dir.to_path_buf());
             let finished = pipeline.execute(&one, |_| {}).unwrap();
             assert_eq!(finished.result.report, direct(&request), "run {i}");
             assert_eq!(finished.stop, Some(StopReason::Completed));
@@ -160,7 +158,7 @@ fn a_worker_killed_during_a_run_is_restarted_and_the_result_is_unchanged() {
     let other = pid_of(&pipeline, "worker-1");
     let stages = common::prefix_env(&prefix_id("wkill"));
     let mut one = run("worker-kill", request.clone(), 2);
-    one.record_dir = Some(dir.clone());
+    one.record_dir = Some(dir.to_path_buf());
     let mut killed = false;
     // worker-1 is stopped around the kill and until a replacement worker-0 runs: the run
     // cannot end before the pipeline has noticed the death (it would otherwise notice it
@@ -265,7 +263,7 @@ fn a_recorded_run_waits_for_a_dead_workers_backoff_so_every_worker_logs_it() {
     }
     let dir = temp_dir("wkill-rec");
     let (mut recorded, request) = request_run("recorded-after-worker-kill", 2);
-    recorded.record_dir = Some(dir.clone());
+    recorded.record_dir = Some(dir.to_path_buf());
     let finished = pipeline.execute(&recorded, |_| {}).unwrap();
     assert_eq!(finished.result.report, direct(&request));
     // Every stage's log is there and the run replays.
@@ -282,7 +280,7 @@ fn perturb_killed_during_a_run_is_retried_once_with_the_same_result() {
     let request = request("l_bracket", params(4, 3000));
     let victim = pid_of(&pipeline, "perturb");
     let mut doomed = run("perturb-dies", request.clone(), 1);
-    doomed.record_dir = Some(dir.clone());
+    doomed.record_dir = Some(dir.to_path_buf());
     let mut killed = false;
     let finished = pipeline
         .execute(&doomed, |_| {
@@ -410,14 +408,14 @@ fn a_deadline_ends_the_run_with_the_result_so_far_in_process_and_warm() {
     let long = request("l_bracket", params(7, total));
 
     let mut in_process = run("deadline-threads", long.clone(), 2);
-    in_process.record_dir = Some(dir.clone());
+    in_process.record_dir = Some(dir.to_path_buf());
     in_process.deadline = Some(Instant::now() + Duration::from_millis(150));
     let finished = in_process.execute(|_| {}).unwrap();
     check_deadline_run(&finished, total as u64);
 
     let mut pipeline = start("deadline", 2);
     let mut warm = run("deadline-warm", long, 2);
-    warm.record_dir = Some(dir.clone());
+    warm.record_dir = Some(dir.to_path_buf());
     warm.deadline = Some(Instant::now() + Duration::from_millis(150));
     let finished = pipeline.execute(&warm, |_| {}).unwrap();
     check_deadline_run(&finished, total as u64);

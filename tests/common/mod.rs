@@ -11,6 +11,52 @@ use std::time::{Duration, Instant};
 
 use nix::sys::signal::Signal;
 
+/// A test's scratch directory under the system's temporary directory, named after the
+/// test and this test process. It is removed when the test passes and kept when it fails
+/// (its path is printed then), so that a failure can be examined afterwards.
+pub struct ScratchDir {
+    path: PathBuf,
+}
+
+impl ScratchDir {
+    /// `<tmp>/pushgrasp-<name>-<pid>`, emptied and created.
+    pub fn new(name: &str) -> Self {
+        let path = std::env::temp_dir().join(format!("pushgrasp-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&path);
+        std::fs::create_dir_all(&path).unwrap();
+        ScratchDir { path }
+    }
+}
+
+impl std::ops::Deref for ScratchDir {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.path
+    }
+}
+
+impl AsRef<Path> for ScratchDir {
+    fn as_ref(&self) -> &Path {
+        &self.path
+    }
+}
+
+impl AsRef<std::ffi::OsStr> for ScratchDir {
+    fn as_ref(&self) -> &std::ffi::OsStr {
+        self.path.as_os_str()
+    }
+}
+
+impl Drop for ScratchDir {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            eprintln!("test files kept in {}", self.path.display());
+        } else {
+            let _ = std::fs::remove_dir_all(&self.path);
+        }
+    }
+}
+
 /// The environment entry that marks the stages of the run with prefix id `id`.
 pub fn prefix_env(id: &str) -> String {
     format!("PUSHGRASP_IPC_PREFIX=pg_{id}_")
