@@ -210,7 +210,8 @@ pub fn encode(header: &Header, event: &Event) -> Vec<u8> {
 /// same size, and growing the buffer by doubling copied a 200 KB plan result
 /// or a 100 KB model about twice over. Only a capacity: the bytes are the same.
 fn encoded_size_hint(schema: &str) -> Option<&'static AtomicUsize> {
-    static LAST: [AtomicUsize; 32] = [const { AtomicUsize::new(0) }; 32];
+    static LAST: [AtomicUsize; EVENT_SCHEMAS.len()] =
+        [const { AtomicUsize::new(0) }; EVENT_SCHEMAS.len()];
     EVENT_SCHEMAS
         .iter()
         .position(|s| *s == schema)
