@@ -110,21 +110,26 @@ proptest! {
     }
 }
 
+/// The model of a built-in part with `params`.
+fn builtin_model(file: &pushgrasp_shapes::ShapeFile, params: PlanParams) -> ObjectModel {
+    let vertices: Vec<Point> = file
+        .vertices
+        .iter()
+        .map(|&[x, y]| Point::new(x, y))
+        .collect();
+    let com = file.center_of_mass.map(|[x, y]| Point::new(x, y));
+    ObjectModel::build(&vertices, com, params).unwrap()
+}
+
 #[test]
 fn fast_path_matches_reference_on_every_built_in_shape() {
     for file in pushgrasp_shapes::all_builtins() {
-        let vertices: Vec<Point> = file
-            .vertices
-            .iter()
-            .map(|&[x, y]| Point::new(x, y))
-            .collect();
         let params = PlanParams {
             density: 6.0,
             angle_count: 9,
             ..PlanParams::default()
         };
-        let com = file.center_of_mass.map(|[x, y]| Point::new(x, y));
-        let model = ObjectModel::build(&vertices, com, params).unwrap();
+        let model = builtin_model(&file, params);
         let mut scratch = Scratch::default();
         for k in 0..25 {
             let p = model.perturbation(k);
@@ -136,6 +141,34 @@ fn fast_path_matches_reference_on_every_built_in_shape() {
                 "{} k={k}",
                 file.name
             );
+        }
+    }
+}
+
+/// Subsets as adaptive rounds evaluate them: most direction groups keep a
+/// single grasp and most aligned edges a few, where the evaluation takes its
+/// shortcuts (no stored projections, unsorted edge scans).
+#[test]
+fn subset_evaluation_matches_reference_on_every_built_in_shape() {
+    use pushgrasp_core::allocation::GraspSubset;
+    for file in pushgrasp_shapes::all_builtins() {
+        let model = builtin_model(&file, PlanParams::default());
+        let grasps = model.candidates.len();
+        let mut scratch = Scratch::default();
+        for k in 0..12u64 {
+            let p = model.perturbation(k);
+            let part = Part::new(p.vertices.clone(), p.center_of_mass);
+            let reference = evaluate_reference(&model.candidates, &part, &model.push);
+            for step in [2usize, 5, 11, 29] {
+                let indices: Vec<u32> = (k as usize % step..grasps)
+                    .step_by(step)
+                    .map(|g| g as u32)
+                    .collect();
+                let subset = GraspSubset::new(&model, &indices);
+                let got = subset.evaluate(&model, &p, &mut scratch).outcomes;
+                let want: Vec<Outcome> = indices.iter().map(|&g| reference[g as usize]).collect();
+                assert_eq!(got, want, "{} k={k} every {step}th grasp", file.name);
+            }
         }
     }
 }

@@ -89,6 +89,52 @@ struct State {
     last_progress: u64,
 }
 
+/// Folds `next`, the result of perturbation `state.fold.next_k()`, appending
+/// the allocation events it leads to.
+fn fold_next(state: &mut State, next: &EvalResult, out: &mut Vec<Event>) -> Result<(), StageError> {
+    let outcomes = next.outcomes().ok_or_else(|| StageError::BadResult {
+        stage: "aggregate",
+        detail: format!("k={} has an unknown verdict code", next.k),
+    })?;
+    let evaluation = ShapeEvaluation {
+        k: next.k,
+        validity: next.validity,
+        log_density: next.log_density,
+        redraws: next.redraws,
+        outcomes,
+    };
+    match &mut state.fold {
+        Fold::Fixed(fold) => {
+            fold.add(&evaluation);
+        }
+        Fold::Adaptive(fold) => {
+            if fold.allocation().is_none_or(|a| a.grasps != next.grasps) {
+                return Err(StageError::BadResult {
+                    stage: "aggregate",
+                    detail: format!(
+                        "k={} was evaluated on other grasps than its round allocated",
+                        next.k
+                    ),
+                });
+            }
+            fold.add(&evaluation).map_err(|e| StageError::BadResult {
+                stage: "aggregate",
+                detail: e.to_string(),
+            })?;
+            // At a round's end the policy decides the next one, or
+            // (with lookahead) the one after it, or to stop.
+            let decided = fold.allocations().len();
+            fold.allocation();
+            out.extend(
+                fold.allocations()[decided..]
+                    .iter()
+                    .map(|a| allocation_event(&state.model_id, a)),
+            );
+        }
+    }
+    Ok(())
+}
+
 impl AggregateStage {
     /// `progress_every = 0` picks about one event per 1% of the run.
     pub fn new(progress_every: u64) -> AggregateStage {
@@ -128,52 +174,21 @@ impl AggregateStage {
                 ),
             });
         }
-        state.pending.insert(result.k, result.clone());
         let mut out = Vec::new();
-        while let Some(next) = state.pending.remove(&state.fold.next_k()) {
-            let outcomes = next.outcomes().ok_or_else(|| StageError::BadResult {
-                stage: "aggregate",
-                detail: format!("k={} has an unknown verdict code", next.k),
-            })?;
-            let evaluation = ShapeEvaluation {
-                k: next.k,
-                validity: next.validity,
-                log_density: next.log_density,
-                redraws: next.redraws,
-                outcomes,
-            };
-            match &mut state.fold {
-                Fold::Fixed(fold) => {
-                    fold.add(&evaluation);
+        // In k order (the usual case) the result is folded where it lies;
+        // only one that arrives early is copied to wait for its turn.
+        let in_order = result.k == state.fold.next_k();
+        if in_order {
+            fold_next(state, result, &mut out)?;
+        } else {
+            state.pending.insert(result.k, result.clone());
+        }
+        if !(in_order && state.fold.is_done()) {
+            while let Some(next) = state.pending.remove(&state.fold.next_k()) {
+                fold_next(state, &next, &mut out)?;
+                if state.fold.is_done() {
+                    break;
                 }
-                Fold::Adaptive(fold) => {
-                    let allocated = fold.allocation().map(|a| a.grasps.clone());
-                    if allocated.as_ref() != Some(&next.grasps) {
-                        return Err(StageError::BadResult {
-                            stage: "aggregate",
-                            detail: format!(
-                                "k={} was evaluated on other grasps than its round allocated",
-                                next.k
-                            ),
-                        });
-                    }
-                    fold.add(&evaluation).map_err(|e| StageError::BadResult {
-                        stage: "aggregate",
-                        detail: e.to_string(),
-                    })?;
-                    // At a round's end the policy decides the next one, or
-                    // (with lookahead) the one after it, or to stop.
-                    let decided = fold.allocations().len();
-                    fold.allocation();
-                    out.extend(
-                        fold.allocations()[decided..]
-                            .iter()
-                            .map(|a| allocation_event(&state.model_id, a)),
-                    );
-                }
-            }
-            if state.fold.is_done() {
-                break;
             }
         }
         let done = state.fold.next_k();

@@ -211,6 +211,11 @@ pub struct Allocator {
     lower_fresh: Vec<bool>,
     /// Perturbations in the next round the policy decides.
     next_round_length: u64,
+    /// `prune`'s reported `(g*, Q*)` as of the last perturbation folded
+    /// (`None` when the survivors changed since): kept up to date from the
+    /// grasps each perturbation evaluated, so that reporting after every
+    /// perturbation does not scan every grasp.
+    survivor_best: Option<(usize, f64)>,
 }
 
 impl Allocator {
@@ -255,6 +260,7 @@ impl Allocator {
             stale: vec![false; grasps],
             lower_fresh: vec![false; grasps],
             next_round_length: u64::from(policy.round()).max(1),
+            survivor_best: None,
         })
     }
 
@@ -429,6 +435,13 @@ impl Allocator {
                 }
             }
         }
+        if matches!(self.policy, Policy::Prune { .. }) {
+            let updated = match (self.survivor_best, &allocation.grasps) {
+                (Some(before), Some(subset)) => self.survivor_best_after(before, subset),
+                _ => None,
+            };
+            self.survivor_best = Some(updated.unwrap_or_else(|| self.survivors_best_scan()));
+        }
         // These policies report by lower bound after every perturbation.
         if matches!(
             self.policy,
@@ -537,13 +550,47 @@ impl Allocator {
         (best.0, best.1.max(0.0))
     }
 
+    /// `prune`'s `(g*, Q*)`: the empirical best among the survivors.
+    fn survivors_best_scan(&self) -> (usize, f64) {
+        self.empirical_best((0..self.grasps).filter(|&i| self.survivors[i]))
+    }
+
+    /// [`Allocator::survivors_best_scan`] once the grasps of `subset` have
+    /// been evaluated, from its value `before` (the survivors unchanged), or
+    /// `None` when only a scan can tell: the best grasp's `Q` fell. A grasp
+    /// that was not evaluated kept its `Q`, at most the best's, with the best
+    /// first among equals, so only the evaluated ones can take its place.
+    fn survivor_best_after(&self, before: (usize, f64), subset: &[u32]) -> Option<(usize, f64)> {
+        let (mut best, mut q_best) = before;
+        let evaluated = || {
+            subset
+                .iter()
+                .map(|&g| g as usize)
+                .filter(|&g| self.survivors[g])
+        };
+        if evaluated().any(|g| g == best) {
+            let q = self.stats.q(best);
+            if q < q_best {
+                return None;
+            }
+            q_best = q;
+        }
+        for g in evaluated() {
+            let q = self.stats.q(g);
+            if q > q_best || (q == q_best && g < best) {
+                (best, q_best) = (g, q);
+            }
+        }
+        Some((best, q_best))
+    }
+
     /// The reported `(g*, Q*)` for the statistics so far.
     fn best(&self) -> (usize, f64) {
         match self.policy {
             Policy::Fixed | Policy::Lucb { .. } => self.empirical_best(0..self.grasps),
-            Policy::Prune { .. } => {
-                self.empirical_best((0..self.grasps).filter(|&i| self.survivors[i]))
-            }
+            Policy::Prune { .. } => self
+                .survivor_best
+                .unwrap_or_else(|| self.survivors_best_scan()),
             // Regret-minimising policies leave little-tried grasps with noisy
             // means; report the grasp that is best with confidence.
             Policy::Thompson { .. } | Policy::Ucb { .. } | Policy::Gittins { .. } => {
@@ -612,6 +659,7 @@ impl Allocator {
                 for &i in &survivors {
                     if self.upper(i) < floor {
                         self.survivors[i] = false;
+                        self.survivor_best = None;
                         self.pruned_after_round[i] = Some(round - 1);
                     }
                 }

@@ -245,11 +245,19 @@ fn height_at(a: (f64, f64), b: (f64, f64), x: f64) -> f64 {
     a.1 + (b.1 - a.1) * (x - a.0) / (b.0 - a.0)
 }
 
+/// Frames that serve at most this many verdicts are scanned edge by edge
+/// instead of having their edges sorted first: sorting the edges of a small
+/// outline costs more than a few full scans. (An adaptive round evaluates a
+/// few grasps per aligned edge; a fixed run usually many.)
+const UNSORTED_UP_TO_VERDICTS: usize = 3;
+
 /// Reusable buffers for [`closure_verdict`], tied to one [`EdgeFrame`].
 #[derive(Debug, Default)]
 pub struct ClosureScratch {
-    /// Edges by descending `max(y[i], y[i + 1])`.
+    /// Edges with their key `max(y[i], y[i + 1])`, by descending key when
+    /// `sorted`, otherwise in edge order.
     order: Vec<(f64, u32)>,
+    sorted: bool,
     /// Allowance for the rounding of a crossing's height (see [`closure_verdict`]).
     margin: f64,
     seen: Vec<(f64, JawTwoFeature)>,
@@ -257,8 +265,9 @@ pub struct ClosureScratch {
 }
 
 impl ClosureScratch {
-    /// Prepares the edge order of `frame`; call once per frame, before [`closure_verdict`].
-    pub fn prepare(&mut self, frame: &EdgeFrame) {
+    /// Prepares the edge order of `frame` for `verdicts` calls of
+    /// [`closure_verdict`]; call once per frame, before them.
+    pub fn prepare(&mut self, frame: &EdgeFrame, verdicts: usize) {
         let xy = &frame.xy;
         let n = xy.len();
         self.order.clear();
@@ -266,8 +275,11 @@ impl ClosureScratch {
             let j = if i + 1 == n { 0 } else { i + 1 };
             (xy[i].1.max(xy[j].1), i as u32)
         }));
-        // Ties may come in any order: the search only relies on the keys descending.
-        self.order.sort_unstable_by(|a, b| b.0.total_cmp(&a.0));
+        self.sorted = verdicts > UNSORTED_UP_TO_VERDICTS;
+        if self.sorted {
+            // Ties may come in any order: the search only relies on the keys descending.
+            self.order.sort_unstable_by(|a, b| b.0.total_cmp(&a.0));
+        }
         let scale = xy.iter().fold(0.0f64, |m, p| m.max(p.1.abs()));
         // A crossing's height is within a few units in the last place of its
         // end points' heights; this is many orders of magnitude more.
@@ -295,14 +307,19 @@ pub fn closure_verdict(
     let n = xy.len();
     let ClosureScratch {
         order,
+        sorted,
         margin,
         seen,
         on_edges,
     } = scratch;
     seen.clear();
     let mut top = f64::NEG_INFINITY;
+    // Unsorted, every edge is visited: the features the sorted scan stops
+    // before lie below `top - tolerance` (the margin covers the rounding of
+    // a crossing), so neither `top` nor the features judged differ, and the
+    // verdict does not depend on the order in which they were seen.
     for &(key, edge) in order.iter() {
-        if key < top - tolerance - *margin {
+        if *sorted && key < top - tolerance - *margin {
             break;
         }
         let i = edge as usize;

@@ -289,21 +289,130 @@ pub fn first_contact_ordered(
         let i = edge as usize;
         let j = if i + 1 == n { 0 } else { i + 1 };
         let (sa, la, lb) = (s[i] - s0, lat[i] - lat0, lat[j] - lat0);
-        if la.abs() <= hw {
-            best = best.min(sa);
-            seen.push((sa, Feature::Vertex(i)));
-        }
-        if crosses(la, lb, hw) {
-            let travel = crossing_travel(sa, s[j] - s0, la, lb, hw);
-            best = best.min(travel);
-            seen.push((travel, Feature::Crossing(i, JawEnd::Plus)));
-        }
-        if crosses(la, lb, -hw) {
-            let travel = crossing_travel(sa, s[j] - s0, la, lb, -hw);
-            best = best.min(travel);
-            seen.push((travel, Feature::Crossing(i, JawEnd::Minus)));
+        edge_features(i, sa, s[j] - s0, la, lb, hw, &mut best, seen);
+    }
+    contact_within_tolerance(
+        part,
+        approach,
+        |i| s[i],
+        |i| lat[i],
+        (s0, lat0),
+        hw,
+        tolerance,
+        best,
+        seen,
+    )
+}
+
+/// [`first_contact_ordered`] for a candidate alone in its direction group:
+/// every edge is visited in turn and each vertex projected as it is reached
+/// (`s = v . u`, `lat = v . l`, exactly as the group projections), with
+/// nothing sorted. The edges the ordered search stops before hold only
+/// features beyond the tolerance of the smallest travel (its `margin`
+/// covers the rounding of a crossing), so the features within it, and with
+/// them the contact, are the same. For one candidate this costs less than
+/// projecting every vertex into buffers and ordering the edges.
+#[allow(clippy::too_many_arguments)]
+pub fn first_contact_scan(
+    part: &Part,
+    approach: &Approach,
+    lateral: Vector,
+    s0: f64,
+    lat0: f64,
+    half_width: f64,
+    tolerance: f64,
+    seen: &mut Vec<(f64, Feature)>,
+) -> Result<FirstContact, ContactFailure> {
+    let (u, l) = (approach.direction, lateral);
+    let verts = part.vertices();
+    let hw = half_width;
+    let s_of = |i: usize| verts[i].coords.dot(&u);
+    let lat_of = |i: usize| verts[i].coords.dot(&l);
+    seen.clear();
+    let mut best = f64::INFINITY;
+    if let Some(first) = verts.first() {
+        let (first_s, first_lat) = (first.coords.dot(&u), first.coords.dot(&l));
+        let (mut si, mut li) = (first_s, first_lat);
+        for i in 0..verts.len() {
+            let (sj, lj) = match verts.get(i + 1) {
+                Some(v) => (v.coords.dot(&u), v.coords.dot(&l)),
+                None => (first_s, first_lat),
+            };
+            edge_features(
+                i,
+                si - s0,
+                sj - s0,
+                li - lat0,
+                lj - lat0,
+                hw,
+                &mut best,
+                seen,
+            );
+            (si, li) = (sj, lj);
         }
     }
+    contact_within_tolerance(
+        part,
+        approach,
+        s_of,
+        lat_of,
+        (s0, lat0),
+        hw,
+        tolerance,
+        best,
+        seen,
+    )
+}
+
+/// The features of edge `i` jaw 1 can touch, into `seen` with their travel,
+/// lowering `best` to the smallest travel: the edge's first vertex (travel
+/// `sa`, lateral offset `la` from the jaw's centre) if it lies in the strip,
+/// and where the edge (to the next vertex at `sb`, `lb`) crosses a side of it.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn edge_features(
+    i: usize,
+    sa: f64,
+    sb: f64,
+    la: f64,
+    lb: f64,
+    hw: f64,
+    best: &mut f64,
+    seen: &mut Vec<(f64, Feature)>,
+) {
+    if la.abs() <= hw {
+        *best = best.min(sa);
+        seen.push((sa, Feature::Vertex(i)));
+    }
+    if crosses(la, lb, hw) {
+        let travel = crossing_travel(sa, sb, la, lb, hw);
+        *best = best.min(travel);
+        seen.push((travel, Feature::Crossing(i, JawEnd::Plus)));
+    }
+    if crosses(la, lb, -hw) {
+        let travel = crossing_travel(sa, sb, la, lb, -hw);
+        *best = best.min(travel);
+        seen.push((travel, Feature::Crossing(i, JawEnd::Minus)));
+    }
+}
+
+/// The contact made by the features of `seen` within `tolerance` of the
+/// smallest travel `best` (`offsets`: the candidate's own `s0`, `lat0`).
+/// The classification depends on the set of those features only, not on
+/// the order in which they were seen.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn contact_within_tolerance(
+    part: &Part,
+    approach: &Approach,
+    s: impl Fn(usize) -> f64,
+    lat: impl Fn(usize) -> f64,
+    offsets: (f64, f64),
+    hw: f64,
+    tolerance: f64,
+    best: f64,
+    seen: &[(f64, Feature)],
+) -> Result<FirstContact, ContactFailure> {
     if !best.is_finite() {
         return Err(ContactFailure::Missed);
     }
@@ -318,19 +427,8 @@ pub fn first_contact_ordered(
             count += 1;
         }
     }
-    // The classification depends on the set of features only, not on their order.
-    finish_contact(
-        part,
-        approach,
-        |i| s[i],
-        |i| lat[i],
-        s0,
-        lat0,
-        hw,
-        best,
-        &found,
-        count,
-    )
+    let (s0, lat0) = offsets;
+    finish_contact(part, approach, s, lat, s0, lat0, hw, best, &found, count)
 }
 
 /// [`first_contact_ordered`] for a part with an [`EdgeIndex`]: the same
@@ -380,41 +478,22 @@ pub fn first_contact_indexed(
                     continue;
                 }
                 let (sa, la, lb) = (si - s0, lat_of(i) - lat0, lat_of(j) - lat0);
-                if la.abs() <= hw {
-                    best = best.min(sa);
-                    seen.push((sa, Feature::Vertex(i)));
-                }
-                if crosses(la, lb, hw) {
-                    let travel = crossing_travel(sa, sj - s0, la, lb, hw);
-                    best = best.min(travel);
-                    seen.push((travel, Feature::Crossing(i, JawEnd::Plus)));
-                }
-                if crosses(la, lb, -hw) {
-                    let travel = crossing_travel(sa, sj - s0, la, lb, -hw);
-                    best = best.min(travel);
-                    seen.push((travel, Feature::Crossing(i, JawEnd::Minus)));
-                }
+                edge_features(i, sa, sj - s0, la, lb, hw, &mut best, seen);
             }
             // Boxes whose lower bound lies beyond this cannot matter.
             s0 + best + tolerance + margin + slack
         },
     );
-    if !best.is_finite() {
-        return Err(ContactFailure::Missed);
-    }
-    let limit = best + tolerance;
-    let mut found = [Feature::Vertex(0); 4];
-    let mut count = 0usize;
-    for &(travel, feature) in seen.iter() {
-        if travel <= limit {
-            if count < found.len() {
-                found[count] = feature;
-            }
-            count += 1;
-        }
-    }
-    finish_contact(
-        part, approach, s_of, lat_of, s0, lat0, hw, best, &found, count,
+    contact_within_tolerance(
+        part,
+        approach,
+        s_of,
+        lat_of,
+        (s0, lat0),
+        hw,
+        tolerance,
+        best,
+        seen,
     )
 }
 

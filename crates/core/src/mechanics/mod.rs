@@ -21,7 +21,7 @@ use closure::{
 };
 use contact::{
     Approach, ContactFailure, FirstContact, first_contact, first_contact_indexed,
-    first_contact_ordered,
+    first_contact_ordered, first_contact_scan,
 };
 use part::Part;
 use push::{PushFailure, PushGeometry, PushParams, edge_angle, push_geometry, push_geometry_with};
@@ -238,14 +238,7 @@ pub fn evaluate_shape(
             let (u, l) = (group.direction, crate::geometry::perp(group.direction));
             for &index_in_set in &group.members {
                 let candidate = &candidates.grasps()[index_in_set];
-                let approach = Approach {
-                    origin: candidate.point,
-                    direction: u,
-                };
-                let (s0, lat0) = (
-                    candidate.point.coords.dot(&u),
-                    candidate.point.coords.dot(&l),
-                );
+                let (approach, s0, lat0) = approach_of(candidate, u, l);
                 // As below, with a bound of every projection's magnitude.
                 let margin = 1e-12 * (extent + s0.abs());
                 match first_contact_indexed(
@@ -289,6 +282,37 @@ pub fn evaluate_shape(
     } else {
         for group in candidates.direction_groups() {
             let (u, l) = (group.direction, crate::geometry::perp(group.direction));
+            if let [index] = group.members[..] {
+                // Alone in its direction (the usual case in an adaptive
+                // round's subset): nothing to share, so no projections to
+                // store and no edge order to sort.
+                let candidate = &candidates.grasps()[index];
+                let (approach, s0, lat0) = approach_of(candidate, u, l);
+                match first_contact_scan(
+                    part,
+                    &approach,
+                    l,
+                    s0,
+                    lat0,
+                    params.half_width,
+                    params.tolerance,
+                    seen,
+                ) {
+                    Ok(contact) => settle_push(
+                        part,
+                        &contact,
+                        u,
+                        params,
+                        index,
+                        |edge| edge_angle(part, edge, u),
+                        pending,
+                        geometries,
+                        out,
+                    ),
+                    Err(f) => out[index] = Outcome::failed(f.into()),
+                }
+                continue;
+            }
             s.clear();
             lat.clear();
             for v in part.vertices() {
@@ -313,14 +337,7 @@ pub fn evaluate_shape(
             angles.resize(n, (f64::NAN, f64::NAN));
             for &index in &group.members {
                 let candidate = &candidates.grasps()[index];
-                let approach = Approach {
-                    origin: candidate.point,
-                    direction: u,
-                };
-                let (s0, lat0) = (
-                    candidate.point.coords.dot(&u),
-                    candidate.point.coords.dot(&l),
-                );
+                let (approach, s0, lat0) = approach_of(candidate, u, l);
                 // A crossing's travel is within a few units in the last place of
                 // its end points' travels; this allowance is far larger.
                 let margin = 1e-12 * (s_scale + s0.abs());
@@ -395,7 +412,7 @@ pub fn evaluate_shape(
             }
             None => frame.insert(EdgeFrame::new(part, edge)),
         };
-        closure.prepare(frame);
+        closure.prepare(frame, same_edge.len());
         for &(edge, index, slot) in same_edge {
             let geometry = &geometries[slot as usize];
             let verdict = match closure_verdict(
@@ -415,6 +432,25 @@ pub fn evaluate_shape(
             };
         }
     }
+}
+
+/// The approach of `candidate` along `u`, with its offsets along `u` and `l`
+/// (the direction's lateral axis), computed as the group projections are.
+#[inline(always)]
+fn approach_of(
+    candidate: &crate::candidates::CandidateGrasp,
+    u: crate::geometry::Vector,
+    l: crate::geometry::Vector,
+) -> (Approach, f64, f64) {
+    let approach = Approach {
+        origin: candidate.point,
+        direction: u,
+    };
+    (
+        approach,
+        candidate.point.coords.dot(&u),
+        candidate.point.coords.dot(&l),
+    )
 }
 
 /// The push for a first contact: Z1-Z5, then either a failure in `out` or a
