@@ -21,6 +21,7 @@
 //! ```
 
 mod body;
+pub mod cbor;
 
 pub use body::*;
 
@@ -34,7 +35,7 @@ pub const SCHEMA_VERSION: u32 = 1;
 /// Largest message accepted by [`decode`].
 pub const MAX_MESSAGE_BYTES: usize = 64 << 20;
 
-/// Nesting limit for hostile CBOR.
+/// Nesting limit for hostile CBOR (for [`to_value`]; [`decode`] has [`cbor`]'s).
 const RECURSION_LIMIT: usize = 64;
 
 /// The pipeline stage that produced a message.
@@ -181,9 +182,7 @@ struct WireTyped<T> {
 }
 
 pub(crate) fn decode_typed<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Result<T, String> {
-    ciborium::de::from_reader_with_recursion_limit::<WireTyped<T>, _>(bytes, RECURSION_LIMIT)
-        .map(|w| w.body)
-        .map_err(|e| e.to_string())
+    cbor::from_slice::<WireTyped<T>>(bytes).map(|w| w.body)
 }
 
 /// Encodes `event` with `header` (whose `schema` and `version` are set here).
@@ -228,7 +227,7 @@ pub fn decode(bytes: &[u8]) -> Result<Message, DecodeError> {
     }
     // Every message this crate encodes reads in one pass; anything else (garbage, an
     // unknown schema, another layout) takes the two passes that name what is wrong.
-    match ciborium::de::from_reader_with_recursion_limit::<OnePass, _>(bytes, RECURSION_LIMIT) {
+    match cbor::from_slice::<OnePass>(bytes) {
         Ok(OnePass(message)) => Ok(message),
         Err(_) => decode_in_two_passes(bytes),
     }
@@ -278,8 +277,7 @@ impl<'de> serde::de::Visitor<'de> for OnePassVisitor {
 /// [`decode`] of bytes that do not read in one pass: the header (which names the schema),
 /// then the whole message again with the body's type, each failure named.
 fn decode_in_two_passes(bytes: &[u8]) -> Result<Message, DecodeError> {
-    let raw: WireHead = ciborium::de::from_reader_with_recursion_limit(bytes, RECURSION_LIMIT)
-        .map_err(|e| DecodeError::Malformed(e.to_string()))?;
+    let raw: WireHead = cbor::from_slice(bytes).map_err(DecodeError::Malformed)?;
     let schema = raw.header.schema.clone();
     if !EVENT_SCHEMAS.contains(&schema.as_str()) {
         return Err(DecodeError::UnknownSchema(schema));

@@ -12,9 +12,6 @@ use serde::{Deserialize, Serialize};
 /// decoded).
 pub const MAX_DOCUMENT_BYTES: usize = 32 << 20;
 
-/// Nesting depth accepted when decoding CBOR (hostile bytes cannot exhaust the stack).
-const RECURSION_LIMIT: usize = 64;
-
 /// The schema names, as in `schemas/`.
 pub const REQUEST_SCHEMA: &str = "pushgrasp.StationRequest";
 pub const RESPONSE_SCHEMA: &str = "pushgrasp.StationResponse";
@@ -322,7 +319,7 @@ pub fn to_cbor<T: Serialize>(value: &T) -> Vec<u8> {
     out
 }
 
-/// Decodes a CBOR document; never panics on hostile bytes.
+/// Decodes a CBOR document; never panics on hostile bytes (nesting is bounded).
 ///
 /// # Errors
 /// [`WireError::TooLarge`] above [`MAX_DOCUMENT_BYTES`], [`WireError::Malformed`] otherwise.
@@ -333,8 +330,7 @@ pub fn from_cbor<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Result<T, Wire
             max: MAX_DOCUMENT_BYTES,
         });
     }
-    ciborium::de::from_reader_with_recursion_limit(bytes, RECURSION_LIMIT)
-        .map_err(|e| WireError::Malformed(e.to_string()))
+    pushgrasp_events::cbor::from_slice(bytes).map_err(WireError::Malformed)
 }
 
 /// The JSON Schema of [`REQUEST_SCHEMA`] or [`RESPONSE_SCHEMA`], as in `schemas/`.
