@@ -72,7 +72,10 @@ impl Machine {
             Stage::Perturb => {
                 Machine::Perturb(PerturbStage::new(PerturbConfig::from_run_info(info)))
             }
-            Stage::Worker => Machine::Worker(WorkerStage::new(instance, info.leases_per_worker)),
+            Stage::Worker => Machine::Worker(
+                WorkerStage::new(instance, info.leases_per_worker)
+                    .with_eval_threads(worker_eval_threads(info)),
+            ),
             Stage::Aggregate => Machine::Aggregate(AggregateStage::new(info.progress_every)),
         }
     }
@@ -103,6 +106,19 @@ impl Machine {
             Machine::Worker(m) => m,
             Machine::Aggregate(m) => m,
         }
+    }
+}
+
+/// Threads a worker evaluates each batch on: two when it is the run's only worker process
+/// and the host has two cores (its evaluation is the serial part of such a run; perturb and
+/// aggregate need little CPU meanwhile), one otherwise (other workers, or the in-process
+/// runner's worker threads, use the other cores). The results are the same either way.
+fn worker_eval_threads(info: &RunInfo) -> usize {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    if info.workers == 1 && info.mode != "in-process" {
+        cores.min(2)
+    } else {
+        1
     }
 }
 

@@ -24,6 +24,10 @@ pub struct WorkerStage {
     requests_open: u32,
     model: Option<(String, pushgrasp_core::ObjectModel)>,
     scratch: Scratch,
+    /// Threads a batch is evaluated on (1: this thread only).
+    eval_threads: usize,
+    /// Scratch space of the helper threads, kept between batches.
+    helper_scratch: Vec<Scratch>,
     /// The last subset prepared: a round's leases share it.
     subset: Option<Box<GraspSubset>>,
     finished: bool,
@@ -38,9 +42,77 @@ impl WorkerStage {
             requests_open: requests_open.max(1),
             model: None,
             scratch: Scratch::default(),
+            eval_threads: 1,
+            helper_scratch: Vec::new(),
             subset: None,
             finished: false,
         }
+    }
+
+    /// The same worker evaluating each batch on `threads` threads (the perturbations split
+    /// into contiguous runs, the results in `k` order as on one thread: the same events).
+    pub fn with_eval_threads(mut self, threads: usize) -> WorkerStage {
+        self.eval_threads = threads.max(1);
+        self
+    }
+}
+
+/// Batches smaller than this are evaluated on one thread: a thread's start costs more.
+const MIN_PERTURBATIONS_PER_THREAD: usize = 4;
+
+/// What one batch is evaluated against.
+struct BatchContext<'a> {
+    instance: u32,
+    model_id: &'a str,
+    model: &'a pushgrasp_core::ObjectModel,
+    batch: &'a pushgrasp_events::PerturbationBatch,
+    subset: Option<&'a GraspSubset>,
+    /// The perturb stage's validities, when it sent one per perturbation.
+    known: Option<&'a [pushgrasp_core::mechanics::part::ShapeValidity]>,
+}
+
+impl BatchContext<'_> {
+    /// The results of perturbations `range` of the batch, in order.
+    fn evaluate(&self, range: std::ops::Range<usize>, scratch: &mut Scratch) -> Vec<Event> {
+        let batch = self.batch;
+        let offset = range.start;
+        batch.perturbations[range]
+            .iter()
+            .enumerate()
+            .map(|(j, perturbation)| {
+                let start = Instant::now();
+                let validity = self
+                    .known
+                    .and_then(|v| v.get(offset + j).copied())
+                    .unwrap_or_else(|| shape_validity(&perturbation.vertices));
+                let evaluation = match (&batch.grasps, self.subset) {
+                    (Some(_), Some(subset)) => {
+                        subset.evaluate_known(self.model, perturbation, validity, scratch)
+                    }
+                    _ => self.model.evaluate_known(perturbation, validity, scratch),
+                };
+                let eval_ns = start.elapsed().as_nanos() as u64;
+                let (verdicts, aligned_edges) = EvalResult::encode_outcomes(&evaluation.outcomes);
+                Event::EvalResult(EvalResult {
+                    model_id: self.model_id.to_string(),
+                    lease: batch.lease,
+                    attempt: batch.attempt,
+                    worker: self.instance,
+                    k: evaluation.k,
+                    validity: evaluation.validity,
+                    log_density: evaluation.log_density,
+                    redraws: evaluation.redraws,
+                    grasps: batch
+                        .grasps
+                        .as_ref()
+                        .and(self.subset)
+                        .map(|s| s.indices().to_vec()),
+                    verdicts,
+                    aligned_edges,
+                    eval_ns,
+                })
+            })
+            .collect()
     }
 }
 
@@ -89,45 +161,49 @@ impl StageMachine for WorkerStage {
                 {
                     self.subset = Some(Box::new(GraspSubset::new(model, wanted)));
                 }
-                // The perturb stage's validities, when it sent one per perturbation.
-                let known = batch
-                    .validity
-                    .as_ref()
-                    .filter(|v| v.len() == batch.perturbations.len());
-                let mut out = Vec::with_capacity(batch.perturbations.len() + 1);
-                for (i, perturbation) in batch.perturbations.iter().enumerate() {
-                    let start = Instant::now();
-                    let validity = known
-                        .and_then(|v| v.get(i).copied())
-                        .unwrap_or_else(|| shape_validity(&perturbation.vertices));
-                    let evaluation = match (&batch.grasps, &self.subset) {
-                        (Some(_), Some(subset)) => {
-                            subset.evaluate_known(model, perturbation, validity, &mut self.scratch)
+                let context = BatchContext {
+                    instance: self.instance,
+                    model_id,
+                    model,
+                    batch,
+                    subset: self.subset.as_deref(),
+                    known: batch
+                        .validity
+                        .as_deref()
+                        .filter(|v| v.len() == batch.perturbations.len()),
+                };
+                let n = batch.perturbations.len();
+                let threads = self
+                    .eval_threads
+                    .min(n / MIN_PERTURBATIONS_PER_THREAD)
+                    .max(1);
+                let mut out = if threads == 1 {
+                    context.evaluate(0..n, &mut self.scratch)
+                } else {
+                    self.helper_scratch
+                        .resize_with(threads - 1, Scratch::default);
+                    let share = n.div_ceil(threads);
+                    let context = &context;
+                    std::thread::scope(|scope| {
+                        let helpers: Vec<_> = self
+                            .helper_scratch
+                            .iter_mut()
+                            .enumerate()
+                            .map(|(t, scratch)| {
+                                let range = ((t + 1) * share).min(n)..((t + 2) * share).min(n);
+                                scope.spawn(move || context.evaluate(range, scratch))
+                            })
+                            .collect();
+                        let mut out = context.evaluate(0..share, &mut self.scratch);
+                        for helper in helpers {
+                            match helper.join() {
+                                Ok(events) => out.extend(events),
+                                Err(panic) => std::panic::resume_unwind(panic),
+                            }
                         }
-                        _ => model.evaluate_known(perturbation, validity, &mut self.scratch),
-                    };
-                    let eval_ns = start.elapsed().as_nanos() as u64;
-                    let (verdicts, aligned_edges) =
-                        EvalResult::encode_outcomes(&evaluation.outcomes);
-                    out.push(Event::EvalResult(EvalResult {
-                        model_id: model_id.clone(),
-                        lease: batch.lease,
-                        attempt: batch.attempt,
-                        worker: self.instance,
-                        k: evaluation.k,
-                        validity: evaluation.validity,
-                        log_density: evaluation.log_density,
-                        redraws: evaluation.redraws,
-                        grasps: batch
-                            .grasps
-                            .as_ref()
-                            .and(self.subset.as_ref())
-                            .map(|s| s.indices().to_vec()),
-                        verdicts,
-                        aligned_edges,
-                        eval_ns,
-                    }));
-                }
+                        out
+                    })
+                };
                 out.push(Event::WorkRequest(WorkRequest {
                     worker: self.instance,
                     finished: vec![batch.lease],

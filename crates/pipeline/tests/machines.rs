@@ -266,8 +266,18 @@ fn evaluations_told(
     n: u64,
     validity: Option<Vec<ShapeValidity>>,
 ) -> Vec<EvalResult> {
+    evaluations_on(model, n, validity, 1)
+}
+
+/// [`evaluations_told`] by a worker that evaluates a batch on `threads` threads.
+fn evaluations_on(
+    model: &ObjectModel,
+    n: u64,
+    validity: Option<Vec<ShapeValidity>>,
+    threads: usize,
+) -> Vec<EvalResult> {
     let core = model.to_model().unwrap();
-    let mut worker = WorkerStage::new(0, 1);
+    let mut worker = WorkerStage::new(0, 1).with_eval_threads(threads);
     let mut perturb = Sender::new(Stage::Perturb);
     perturb.send(&mut worker, Event::ObjectModel(model.clone()));
     let out = perturb.send(
@@ -290,6 +300,32 @@ fn evaluations_told(
             _ => None,
         })
         .collect()
+}
+
+#[test]
+fn a_worker_on_several_threads_sends_the_results_of_one_thread() {
+    let (_, model) = model_event();
+    // Everything but the measured evaluation time.
+    let without_timing = |results: Vec<EvalResult>| -> Vec<EvalResult> {
+        results
+            .into_iter()
+            .map(|r| EvalResult { eval_ns: 0, ..r })
+            .collect()
+    };
+    for n in [1, 3, 7, 8, 9, 25] {
+        let one = without_timing(evaluations_on(&model, n, None, 1));
+        assert_eq!(
+            one.iter().map(|r| r.k).collect::<Vec<_>>(),
+            (0..n).collect::<Vec<_>>()
+        );
+        for threads in [2, 3] {
+            assert_eq!(
+                without_timing(evaluations_on(&model, n, None, threads)),
+                one,
+                "{n} perturbations on {threads} threads"
+            );
+        }
+    }
 }
 
 #[test]
