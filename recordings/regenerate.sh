@@ -8,7 +8,11 @@
 #
 # golden-protocol1-adaptive-prune is not made here: it was recorded by build 7439e37
 # (RunInfo without `protocol`, so protocol 1) and stays as it is, the proof that
-# recordings of older builds still verify. Never regenerate it.
+# recordings of older builds still verify. Never regenerate it. Nor
+# golden-protocol2-l_bracket: golden-l_bracket as build b2683f4 recorded it (protocol 2:
+# every stage logs the object model and the plan result it received in full), kept as
+# the proof that protocol-2 recordings verify after protocol 3 (received models and
+# results logged by reference).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --quiet

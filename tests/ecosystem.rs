@@ -147,7 +147,12 @@ fn mcap_files(dir: &Path) -> Vec<String> {
 fn a_generic_python_reader_validates_every_logged_message() {
     let Some(python) = python() else { return };
     let mut files = Vec::new();
-    for golden in ["golden-l_bracket", "golden-plug", "golden-rectangle"] {
+    for golden in [
+        "golden-l_bracket",
+        "golden-plug",
+        "golden-rectangle",
+        "golden-protocol2-l_bracket",
+    ] {
         files.extend(mcap_files(&workspace().join("recordings").join(golden)));
     }
     let dir = temp_dir("python-logs");
@@ -168,6 +173,16 @@ fn a_generic_python_reader_validates_every_logged_message() {
     args.extend(files.iter().map(String::as_str));
     let out = check(&python, &args);
     assert!(out.contains("worker-0.mcap"), "{out}");
+    // A fresh run logs its model and result once; its other logs refer to them.
+    let fresh = format!("{}: ", dir.join("fresh").display());
+    let references = out
+        .lines()
+        .find_map(|l| {
+            l.strip_prefix(fresh.as_str())?
+                .strip_suffix(" references resolved")
+        })
+        .and_then(|n| n.parse::<u32>().ok());
+    assert!(references.is_some_and(|n| n >= 4), "{out}");
     std::fs::remove_dir_all(&dir).ok();
 }
 

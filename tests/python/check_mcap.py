@@ -2,7 +2,11 @@
 reader, `cbor2` for CBOR messages, `json` for JSON messages, and `jsonschema`
 against the schema embedded in the file. No mapping of our own.
 
-    check_mcap.py logs FILE...        every CBOR/JSON message validates
+    check_mcap.py logs FILE...        every CBOR/JSON message validates, and every
+                                      message logged by reference (a
+                                      pushgrasp.MessageRef) is among the other
+                                      files of its run directory: length, CRC-32
+                                      and header as the reference says
     check_mcap.py export VIEW.mcap N  the export: JSON only, every message
                                       validates, the expected channels exist
 
@@ -11,7 +15,9 @@ Prints one summary line per file; exits 1 with the failures otherwise.
 
 import base64
 import json
+import os
 import sys
+import zlib
 
 import cbor2
 import jsonschema
@@ -69,14 +75,43 @@ def base64_fields(schema, value, failures, where):
                 base64_fields(items, v, failures, f"{where}[{i}]")
 
 
+def check_references(runs):
+    """A reference names a message another file of its run holds in full: the bytes
+    of that length and CRC-32, whose decoded header is the reference's header."""
+    failures = []
+    for run, files in sorted(runs.items()):
+        full = {}
+        for _path, messages in files:
+            for schema, _channel, message, value in messages:
+                if schema is not None and schema.name != "pushgrasp.MessageRef":
+                    key = (len(message.data), zlib.crc32(message.data))
+                    full.setdefault(key, []).append(value)
+        resolved = 0
+        for path, messages in files:
+            for schema, channel, _message, value in messages:
+                if schema is None or schema.name != "pushgrasp.MessageRef":
+                    continue
+                reference = value["reference"]
+                candidates = full.get((reference["length"], reference["crc32"]), [])
+                if any(c.get("header") == value["header"] for c in candidates):
+                    resolved += 1
+                else:
+                    failures.append(f"{path}: {channel.topic}: no file of {run} holds the "
+                                    f"{value['header']['schema']} it refers to")
+        print(f"{run}: {resolved} references resolved")
+    return failures
+
+
 def check_logs(paths):
     failures = []
+    runs = {}
     for path in paths:
         messages, validators = read(path)
         bad = check_valid(path, messages, validators)
         failures += [f"{path}: {b}" for b in bad]
         print(f"{path}: {len(messages)} messages, {len(messages) - len(bad)} valid")
-    return failures
+        runs.setdefault(os.path.dirname(os.path.abspath(path)), []).append((path, messages))
+    return failures + check_references(runs)
 
 
 def check_export(path, perturbations):

@@ -40,6 +40,8 @@ pub struct RunInfo {
     /// perturb stage as it ran then. 1 (recordings that lack the field): an adaptive round
     /// goes out in leases of at most `batch_size`, and batches carry no validity. 2: one
     /// lease per worker and round, and each batch carries its perturbations' validity.
+    /// 3: as 2, and the stages receiving the object model or the plan result log a
+    /// reference to the copy its sender logged (`pushgrasp.MessageRef`).
     #[serde(default = "RunInfo::first_protocol")]
     #[schemars(default = "RunInfo::first_protocol")]
     pub protocol: u32,
@@ -57,7 +59,7 @@ impl RunInfo {
     }
 
     /// The protocol new runs use.
-    pub const CURRENT_PROTOCOL: u32 = 2;
+    pub const CURRENT_PROTOCOL: u32 = 3;
 }
 
 /// The part to plan for, as given by the user.
@@ -567,10 +569,31 @@ pub(crate) mod erased {
     /// Object-safe serialisation for the encoder.
     pub trait Body {
         fn write_cbor(&self, header: &crate::Header, out: &mut Vec<u8>) -> Result<(), String>;
+        fn write_cbor_with_ciborium(
+            &self,
+            header: &crate::Header,
+            out: &mut Vec<u8>,
+        ) -> Result<(), String>;
     }
 
     impl<T: serde::Serialize> Body for T {
+        /// The crate's own encoder ([`crate::cbor_encode`]), the same bytes as `ciborium`'s; what
+        /// it does not write goes through `ciborium`.
         fn write_cbor(&self, header: &crate::Header, out: &mut Vec<u8>) -> Result<(), String> {
+            let start = out.len();
+            let wire = super::super::WireRef { header, body: self };
+            if crate::cbor_encode::write(&wire, out).is_ok() {
+                return Ok(());
+            }
+            out.truncate(start);
+            self.write_cbor_with_ciborium(header, out)
+        }
+
+        fn write_cbor_with_ciborium(
+            &self,
+            header: &crate::Header,
+            out: &mut Vec<u8>,
+        ) -> Result<(), String> {
             ciborium::into_writer(&super::super::WireRef { header, body: self }, out)
                 .map_err(|e| e.to_string())
         }

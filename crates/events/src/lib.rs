@@ -22,8 +22,14 @@
 
 mod body;
 pub mod cbor;
+mod cbor_encode;
+mod reference;
 
 pub use body::*;
+pub use reference::{
+    ContentHash, FIRST_REFERENCE_PROTOCOL, MESSAGE_REF_SCHEMA, MessageRef, REFERENCED_SCHEMAS,
+    message_ref_schema_json, received_by_reference,
+};
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -204,6 +210,21 @@ pub fn encode(header: &Header, event: &Event) -> Vec<u8> {
     out
 }
 
+/// [`encode`] as `ciborium` writes it, for the tests that hold the fast encoder to the same
+/// bytes.
+#[doc(hidden)]
+pub fn encode_with_ciborium(header: &Header, event: &Event) -> Vec<u8> {
+    let header = Header {
+        schema: event.schema().to_string(),
+        version: SCHEMA_VERSION,
+        ..header.clone()
+    };
+    let mut out = Vec::new();
+    let result = event.with_body(|body| body.write_cbor_with_ciborium(&header, &mut out));
+    debug_assert!(result.is_ok(), "{result:?}");
+    out
+}
+
 /// The size of the last message of `schema` this process encoded, as the
 /// capacity of the next one. Messages of one schema in one run have much the
 /// same size, and growing the buffer by doubling copied a 200 KB plan result
@@ -299,6 +320,13 @@ fn decode_in_two_passes(bytes: &[u8]) -> Result<Message, DecodeError> {
 
 /// Decodes CBOR bytes into a generic value (for `log cat` and schema checks).
 pub fn to_value(bytes: &[u8]) -> Result<ciborium::Value, DecodeError> {
+    decode_bounded(bytes)
+}
+
+/// CBOR bytes as a `T`, within the size and nesting limits. Total: never panics.
+pub(crate) fn decode_bounded<T: serde::de::DeserializeOwned>(
+    bytes: &[u8],
+) -> Result<T, DecodeError> {
     if bytes.len() > MAX_MESSAGE_BYTES {
         return Err(DecodeError::TooLarge {
             len: bytes.len(),
@@ -312,21 +340,14 @@ pub fn to_value(bytes: &[u8]) -> Result<ciborium::Value, DecodeError> {
 /// The JSON Schema of event type `schema` (for the whole message: header and
 /// body), generated from the Rust types. `None` for an unknown name.
 pub fn schema_json(schema: &str) -> Option<String> {
-    let generator = schemars::generate::SchemaSettings::draft2020_12()
-        .with(|s| s.inline_subschemas = true)
-        .into_generator();
-    let mut value = Event::json_schema(schema, generator)?;
-    if let Some(object) = value.as_object_mut() {
-        object.insert("title".into(), schema.into());
-        object.insert(
-            "$id".into(),
-            format!("https://pushgrasp.invalid/schemas/{schema}.json").into(),
-        );
-        object.insert(
-            "description".into(),
-            format!("pushgrasp pipeline message `{schema}` (CBOR), version {SCHEMA_VERSION}: a header and the body").into(),
-        );
-    }
+    let mut value = Event::json_schema(schema, schema_generator())?;
+    name_schema(
+        &mut value,
+        schema,
+        format!(
+            "pushgrasp pipeline message `{schema}` (CBOR), version {SCHEMA_VERSION}: a header and the body"
+        ),
+    );
     if let Some(header) = value.pointer_mut("/properties/header/properties/schema") {
         *header = serde_json::json!({ "const": schema });
     }
@@ -335,6 +356,25 @@ pub fn schema_json(schema: &str) -> Option<String> {
     let mut text = serde_json::to_string_pretty(&value).unwrap_or_default();
     text.push('\n');
     Some(text)
+}
+
+/// The generator of every committed schema: draft 2020-12, self-contained.
+pub(crate) fn schema_generator() -> schemars::SchemaGenerator {
+    schemars::generate::SchemaSettings::draft2020_12()
+        .with(|s| s.inline_subschemas = true)
+        .into_generator()
+}
+
+/// Gives a generated schema its title (`name`), `$id` and `description`.
+pub(crate) fn name_schema(schema: &mut schemars::Schema, name: &str, description: String) {
+    if let Some(object) = schema.as_object_mut() {
+        object.insert("title".into(), name.into());
+        object.insert(
+            "$id".into(),
+            format!("https://pushgrasp.invalid/schemas/{name}.json").into(),
+        );
+        object.insert("description".into(), description.into());
+    }
 }
 
 /// Byte fields are declared in the Rust types as base64 strings
@@ -389,4 +429,5 @@ embedded!(
     "pushgrasp.WorkerLost",
     "pushgrasp.Deadline",
     "pushgrasp.Allocation",
+    "pushgrasp.MessageRef",
 );

@@ -149,14 +149,19 @@ fn every_event_type_has_a_sample() {
 #[test]
 fn committed_schemas_are_generated_from_the_types() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../schemas");
+    // Every event's schema, and the log's reference record.
+    let generated: Vec<(&str, String)> = EVENT_SCHEMAS
+        .iter()
+        .map(|&name| (name, schema_json(name).unwrap()))
+        .chain([(MESSAGE_REF_SCHEMA, message_ref_schema_json())])
+        .collect();
     if std::env::var_os("PUSHGRASP_BLESS").is_some() {
-        for name in EVENT_SCHEMAS {
-            std::fs::write(dir.join(format!("{name}.json")), schema_json(name).unwrap()).unwrap();
+        for (name, text) in &generated {
+            std::fs::write(dir.join(format!("{name}.json")), text).unwrap();
         }
         return;
     }
-    for name in EVENT_SCHEMAS {
-        let generated = schema_json(name).unwrap();
+    for (name, generated) in generated {
         let path = dir.join(format!("{name}.json"));
         let committed = std::fs::read_to_string(&path).unwrap();
         assert!(
@@ -187,6 +192,71 @@ fn every_message_round_trips_and_validates_against_its_schema() {
             .collect();
         assert!(errors.is_empty(), "{}: {errors:?}", event.schema());
     }
+}
+
+#[test]
+fn the_fast_encoder_writes_ciborium_s_bytes() {
+    for (i, e) in samples().iter().enumerate() {
+        let header = Header::new("run-x", Stage::Worker, 1, i as u64, format!("sample={i}"));
+        assert_eq!(
+            encode(&header, e),
+            encode_with_ciborium(&header, e),
+            "{}",
+            e.schema()
+        );
+    }
+    // And every message of the golden recordings (older ones decode with defaults for
+    // fields added since, so their bytes are not the logged ones: ciborium's are the
+    // reference).
+    let recordings = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../recordings");
+    let (mut checked, mut same_as_logged) = (0, 0);
+    for run in std::fs::read_dir(recordings).unwrap() {
+        let run = run.unwrap().path();
+        if !run.is_dir() {
+            continue;
+        }
+        for file in std::fs::read_dir(&run).unwrap() {
+            let log = pushgrasp_log::read(file.unwrap().path()).unwrap();
+            for m in &log.messages {
+                if let Ok(message) = decode(&m.data) {
+                    let (header, event) = (&message.header, &message.event);
+                    let ours = encode(header, event);
+                    assert_eq!(ours, encode_with_ciborium(header, event), "{}", m.topic);
+                    if ours == m.data {
+                        same_as_logged += 1;
+                    }
+                    checked += 1;
+                }
+            }
+        }
+    }
+    assert!(checked > 1000, "{checked} messages");
+    assert!(
+        same_as_logged * 10 > checked * 9,
+        "{same_as_logged} of {checked}"
+    );
+}
+
+#[test]
+fn a_reference_round_trips_validates_and_matches_only_its_message() {
+    let samples = encoded_samples();
+    let (bytes, other) = (&samples[2], &samples[3]); // an object model, a work request
+    let header = decode(bytes).unwrap().header;
+    let reference = MessageRef::to_message(&header, bytes);
+    let record = reference.encode();
+    assert_eq!(MessageRef::decode(&record).unwrap(), reference);
+    assert!(reference.refers_to(bytes));
+    assert!(!reference.refers_to(other));
+    assert!(!reference.refers_to(&bytes[..bytes.len() - 1]));
+    assert!(record.len() < 200, "{} bytes", record.len());
+    let value = pushgrasp_log::cbor_bytes_to_json(&record).unwrap();
+    let schema: serde_json::Value =
+        serde_json::from_str(embedded_schema(MESSAGE_REF_SCHEMA).unwrap()).unwrap();
+    assert!(jsonschema::validator_for(&schema).unwrap().is_valid(&value));
+    // Not a message, and a message is not a reference.
+    assert!(decode(&record).is_err());
+    assert!(MessageRef::decode(bytes).is_err());
+    assert!(MessageRef::decode(&record[..record.len() - 1]).is_err());
 }
 
 #[test]

@@ -135,7 +135,7 @@ impl<M: StageMachine> StageHost<M> {
             return Ok(Vec::new());
         }
         if let Some(r) = &mut self.recorder {
-            r.log(Direction::In, message.header.schema.as_str(), bytes)?;
+            r.log_received(&message.header, bytes)?;
         }
         let events = self.machine.handle(message)?;
         let outgoing = self.send(events)?;
@@ -145,9 +145,14 @@ impl<M: StageMachine> StageHost<M> {
             let milestone = matches!(
                 message.event,
                 Event::ObjectModel(_) | Event::PerturbationBatch(_) | Event::WorkRequest(_)
-            ) || outgoing
-                .iter()
-                .any(|o| matches!(o.event, Event::Stop(_) | Event::PlanResult(_)));
+            ) || outgoing.iter().any(|o| {
+                // The model and the result reach the disk before their receivers, whose
+                // logs refer to this copy, can log anything about them.
+                matches!(
+                    o.event,
+                    Event::ObjectModel(_) | Event::Stop(_) | Event::PlanResult(_)
+                )
+            });
             if milestone {
                 r.flush()?;
             } else {

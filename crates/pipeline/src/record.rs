@@ -9,7 +9,9 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, OnceLock};
 
-use pushgrasp_events::{RunInfo, Stage, embedded_schema};
+use pushgrasp_events::{
+    Header, MESSAGE_REF_SCHEMA, MessageRef, RunInfo, Stage, embedded_schema, received_by_reference,
+};
 use pushgrasp_log::{
     ChannelId, Compression, LogWriter, MessageEncoding, SchemaId, StageLog, WriterOptions,
 };
@@ -141,6 +143,10 @@ pub struct Recorder {
     schemas: BTreeMap<String, SchemaId>,
     channels: BTreeMap<(Direction, String), ChannelId>,
     rejected: Option<ChannelId>,
+    /// The stage and the run's protocol, which say what this log holds by reference
+    /// ([`received_by_reference`]).
+    stage: Stage,
+    protocol: u32,
 }
 
 impl std::fmt::Debug for Recorder {
@@ -178,6 +184,8 @@ impl Recorder {
             schemas: BTreeMap::new(),
             channels: BTreeMap::new(),
             rejected: None,
+            stage,
+            protocol: info.protocol,
         })
     }
 
@@ -193,36 +201,64 @@ impl Recorder {
         schema: &str,
         bytes: &[u8],
     ) -> Result<(), pushgrasp_log::Error> {
-        let key = (direction, schema.to_string());
-        let channel = match self.channels.get(&key) {
-            Some(&c) => c,
-            None => {
-                let schema_id = match self.schemas.get(schema) {
-                    Some(&s) => s,
-                    None => {
-                        let text = logged_schema(embedded_schema(schema).unwrap_or("{}"));
-                        let id = self.writer.add_schema(schema, text.as_bytes())?;
-                        self.schemas.insert(schema.to_string(), id);
-                        id
-                    }
-                };
-                let stream = format!("{}/{}", direction.name(), stream_name(schema));
-                let metadata = BTreeMap::from([
-                    ("schema_path".to_string(), format!("schemas/{schema}.json")),
-                    ("direction".to_string(), direction.name().to_string()),
-                ]);
-                let c = self.writer.add_channel(
-                    &stream,
-                    schema_id,
-                    MessageEncoding::Cbor,
-                    &metadata,
-                )?;
-                self.channels.insert(key, c);
-                c
-            }
-        };
+        let channel = self.channel(direction, schema, schema)?;
         self.writer.write(channel, bytes)?;
         Ok(())
+    }
+
+    /// Logs a received message whose header is `header` and encoding `bytes`: in full, or
+    /// (an object model or a plan result, from protocol 3 on, see [`received_by_reference`])
+    /// as a reference to the copy its sender logged, on the same channel name with the
+    /// `pushgrasp.MessageRef` schema.
+    pub fn log_received(
+        &mut self,
+        header: &Header,
+        bytes: &[u8],
+    ) -> Result<(), pushgrasp_log::Error> {
+        let schema = header.schema.as_str();
+        if !received_by_reference(self.stage, schema, self.protocol) {
+            return self.log(Direction::In, schema, bytes);
+        }
+        let channel = self.channel(Direction::In, schema, MESSAGE_REF_SCHEMA)?;
+        let record = MessageRef::to_message(header, bytes).encode();
+        self.writer.write(channel, &record)?;
+        Ok(())
+    }
+
+    /// The channel of `direction` for messages of schema `schema`, logged as records of
+    /// schema `record` (the message's own, or the reference's); registered on first use.
+    fn channel(
+        &mut self,
+        direction: Direction,
+        schema: &str,
+        record: &str,
+    ) -> Result<ChannelId, pushgrasp_log::Error> {
+        let key = (direction, format!("{schema}:{record}"));
+        if let Some(&c) = self.channels.get(&key) {
+            return Ok(c);
+        }
+        let schema_id = match self.schemas.get(record) {
+            Some(&s) => s,
+            None => {
+                let text = logged_schema(embedded_schema(record).unwrap_or("{}"));
+                let id = self.writer.add_schema(record, text.as_bytes())?;
+                self.schemas.insert(record.to_string(), id);
+                id
+            }
+        };
+        let stream = format!("{}/{}", direction.name(), stream_name(schema));
+        let mut metadata = BTreeMap::from([
+            ("schema_path".to_string(), format!("schemas/{record}.json")),
+            ("direction".to_string(), direction.name().to_string()),
+        ]);
+        if record != schema {
+            metadata.insert("refers_to".to_string(), schema.to_string());
+        }
+        let c = self
+            .writer
+            .add_channel(&stream, schema_id, MessageEncoding::Cbor, &metadata)?;
+        self.channels.insert(key, c);
+        Ok(c)
     }
 
     /// Logs bytes that did not decode.

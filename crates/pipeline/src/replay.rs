@@ -22,7 +22,8 @@ use pushgrasp_core::{
     Approach, Explanation, Part, PlanReport, ShapeEvaluation, StopRule, Verdict, explain,
 };
 use pushgrasp_events::{
-    EvalResult, Event, Header, Message, ObjectModel, RunInfo, Stage, decode, encode,
+    ContentHash, EvalResult, Event, Header, MESSAGE_REF_SCHEMA, Message, MessageRef, ObjectModel,
+    REFERENCED_SCHEMAS, RunInfo, Stage, decode, encode,
 };
 
 use crate::machine::{Outbox, StageMachine};
@@ -89,7 +90,8 @@ pub struct StageRecording {
     /// What the reader had to skip, for a damaged or truncated file.
     pub problems: Vec<String>,
     pub entries: Vec<Entry>,
-    /// Logged messages that do not decode (a damaged file or a foreign writer).
+    /// Logged messages that do not decode (a damaged file or a foreign writer), and
+    /// references to a message the run does not hold.
     pub undecodable: usize,
     /// Received bytes the stage itself rejected (the `rejected` channel).
     pub rejected: usize,
@@ -218,51 +220,153 @@ impl RunRecording {
     }
 }
 
-/// Reads every stage log of `dir`.
+/// Reads every stage log of `dir`. Messages logged by reference (protocol 3 on: a received
+/// object model or plan result, a [`MessageRef`]) are resolved by their content hash to
+/// the full copy their sender logged; a reference whose message is not in the run's
+/// readable logs, or does not match it, counts as a message lost from the referring log.
 pub fn load_run(dir: &Path) -> Result<RunRecording, ReplayError> {
     let listing = pushgrasp_log::list_run(dir)?;
-    let mut stages = Vec::new();
+    let mut files = Vec::new();
     for file in &listing.files {
         let Some(stage) = Stage::from_name(&file.name.stage) else {
             continue;
         };
         let instance = file.name.instance.as_deref().and_then(|i| i.parse().ok());
-        let log = match pushgrasp_log::read(&file.path) {
-            Ok(log) => log,
+        files.push(match pushgrasp_log::read(&file.path) {
+            Ok(log) => Ok(DecodedLog::of(file.path.clone(), stage, instance, &log)),
             Err(e @ (pushgrasp_log::Error::Empty | pushgrasp_log::Error::NotMcap)) => {
-                let kind = if matches!(e, pushgrasp_log::Error::Empty) {
-                    "truncated"
-                } else {
-                    "corrupted record"
-                };
-                stages.push(StageRecording {
-                    path: file.path.clone(),
-                    stage,
-                    instance,
-                    complete: false,
-                    problems: vec![e.to_string()],
-                    entries: Vec::new(),
-                    undecodable: 0,
-                    rejected: 0,
-                    damage: Some(StageDamage {
-                        kinds: vec![kind.to_string()],
-                        lost_messages: 0,
-                        lost_is_exact: false,
-                        expected_messages: None,
-                        description: format!("{kind}: {e}; every message lost"),
-                        loss_entries: vec![0],
-                    }),
-                });
-                continue;
+                Err(unreadable_stage(file.path.clone(), stage, instance, &e))
             }
             Err(e) => return Err(e.into()),
-        };
-        let problems = match log.status.recovery() {
-            Some(r) => r.problems.iter().map(ToString::to_string).collect(),
-            None => Vec::new(),
-        };
-        let recovery = log.status.recovery();
-        // Losses, as positions in `log.messages`; an unknown position counts as the start.
+        });
+    }
+    let full_copies = FullCopies::of(files.iter().flatten());
+    let stages: Vec<StageRecording> = files
+        .into_iter()
+        .map(|file| file.map_or_else(|unreadable| unreadable, |log| log.resolve(&full_copies)))
+        .collect();
+    if stages.is_empty() {
+        return Err(ReplayError::Empty(dir.to_path_buf()));
+    }
+    Ok(RunRecording {
+        dir: dir.to_path_buf(),
+        stages,
+    })
+}
+
+/// A stage log that is not an MCAP file at all (empty, or garbage from the start).
+fn unreadable_stage(
+    path: PathBuf,
+    stage: Stage,
+    instance: Option<u32>,
+    error: &pushgrasp_log::Error,
+) -> StageRecording {
+    let kind = if matches!(error, pushgrasp_log::Error::Empty) {
+        "truncated"
+    } else {
+        "corrupted record"
+    };
+    StageRecording {
+        path,
+        stage,
+        instance,
+        complete: false,
+        problems: vec![error.to_string()],
+        entries: Vec::new(),
+        undecodable: 0,
+        rejected: 0,
+        damage: Some(StageDamage {
+            kinds: vec![kind.to_string()],
+            lost_messages: 0,
+            lost_is_exact: false,
+            expected_messages: None,
+            description: format!("{kind}: {error}; every message lost"),
+            loss_entries: vec![0],
+        }),
+    }
+}
+
+/// One record of a message channel, decoded. (Most are messages: boxing them to shrink
+/// the few references would cost an allocation per message.)
+#[allow(clippy::large_enum_variant)]
+enum Slot {
+    Message(Entry),
+    Reference(Direction, MessageRef),
+    /// Bytes that do not decode.
+    Undecodable,
+}
+
+/// A stage log read and decoded, its references not yet resolved.
+struct DecodedLog {
+    path: PathBuf,
+    stage: Stage,
+    instance: Option<u32>,
+    complete: bool,
+    recovery: Option<pushgrasp_log::Recovery>,
+    messages: usize,
+    /// The records of the message channels, each with its position among the file's
+    /// messages.
+    slots: Vec<(usize, Slot)>,
+    /// The content hashes of the messages a reference may name, by slot.
+    referable: Vec<(usize, ContentHash)>,
+    rejected: usize,
+}
+
+impl DecodedLog {
+    fn of(
+        path: PathBuf,
+        stage: Stage,
+        instance: Option<u32>,
+        log: &pushgrasp_log::LogFile,
+    ) -> Self {
+        let mut slots = Vec::with_capacity(log.messages.len());
+        let mut referable = Vec::new();
+        let mut rejected = 0;
+        for (index, m) in log.messages.iter().enumerate() {
+            let direction = if m.topic.contains("/in/") {
+                Direction::In
+            } else if m.topic.contains("/out/") {
+                Direction::Out
+            } else {
+                if m.topic.ends_with("/rejected") {
+                    rejected += 1;
+                }
+                continue;
+            };
+            let slot = if m.schema_name.as_deref() == Some(MESSAGE_REF_SCHEMA) {
+                MessageRef::decode(&m.data)
+                    .map_or(Slot::Undecodable, |r| Slot::Reference(direction, r))
+            } else {
+                match decode(&m.data) {
+                    Ok(message) => {
+                        if REFERENCED_SCHEMAS.contains(&message.header.schema.as_str()) {
+                            referable.push((slots.len(), ContentHash::of(&m.data)));
+                        }
+                        Slot::Message(Entry { direction, message })
+                    }
+                    Err(_) => Slot::Undecodable,
+                }
+            };
+            slots.push((index, slot));
+        }
+        DecodedLog {
+            path,
+            stage,
+            instance,
+            complete: log.is_complete(),
+            recovery: log.status.recovery().cloned(),
+            messages: log.messages.len(),
+            slots,
+            referable,
+            rejected,
+        }
+    }
+
+    /// The stage's recording, its references resolved in `copies`.
+    fn resolve(self, copies: &FullCopies) -> StageRecording {
+        let recovery = self.recovery.as_ref();
+        // Losses, as positions among the file's messages; an unknown position counts as
+        // the start.
         let mut loss_at: Vec<usize> = recovery
             .map(|r| r.losses.iter().map(|l| l.before_message).collect())
             .unwrap_or_default();
@@ -276,80 +380,144 @@ pub fn load_run(dir: &Path) -> Result<RunRecording, ReplayError> {
         loss_at.sort_unstable();
         let mut loss_entries = Vec::new();
         let mut next_loss = loss_at.iter().copied().peekable();
-        let mut entries = Vec::new();
-        let (mut undecodable, mut rejected) = (0, 0);
-        for (index, m) in log.messages.iter().enumerate() {
+        let mut entries = Vec::with_capacity(self.slots.len());
+        let mut undecodable = 0;
+        let mut unresolved = Vec::new();
+        for (index, slot) in self.slots {
             while next_loss.next_if(|&at| at <= index).is_some() {
                 loss_entries.push(entries.len());
             }
-            let direction = if m.topic.contains("/in/") {
-                Direction::In
-            } else if m.topic.contains("/out/") {
-                Direction::Out
-            } else {
-                if m.topic.ends_with("/rejected") {
-                    rejected += 1;
-                }
-                continue;
-            };
-            match decode(&m.data) {
-                Ok(message) => entries.push(Entry { direction, message }),
-                Err(_) => {
+            let entry = match slot {
+                Slot::Message(entry) => Some(entry),
+                Slot::Reference(direction, reference) => match copies.find(&reference) {
+                    Ok(message) => Some(Entry { direction, message }),
+                    Err(why) => {
+                        unresolved.push(why);
+                        None
+                    }
+                },
+                Slot::Undecodable => {
                     undecodable += 1;
-                    loss_entries.push(entries.len());
+                    None
                 }
+            };
+            match entry {
+                Some(entry) => entries.push(entry),
+                None => loss_entries.push(entries.len()),
             }
         }
         loss_entries.extend(next_loss.map(|_| entries.len()));
+        let mut problems: Vec<String> = match recovery {
+            Some(r) => r.problems.iter().map(ToString::to_string).collect(),
+            None => Vec::new(),
+        };
+        problems.extend(unresolved.iter().cloned());
+        let lost_here = undecodable + unresolved.len();
+        let mut kinds = Vec::new();
+        let mut notes = Vec::new();
+        if undecodable > 0 {
+            kinds.push("undecodable message".to_string());
+            notes.push(format!(
+                "{undecodable} of {} messages do not decode",
+                self.messages
+            ));
+        }
+        if !unresolved.is_empty() {
+            kinds.push("unresolved reference".to_string());
+            notes.push(format!(
+                "{} messages logged by reference are not in the run: {}",
+                unresolved.len(),
+                unresolved.join("; ")
+            ));
+        }
         let damage = match recovery {
             Some(r) => {
-                let mut kinds: Vec<String> = r.damages().iter().map(ToString::to_string).collect();
+                let mut all_kinds: Vec<String> =
+                    r.damages().iter().map(ToString::to_string).collect();
+                all_kinds.extend(kinds);
                 let mut description = r.describe();
-                if undecodable > 0 {
-                    kinds.push("undecodable message".into());
-                    description.push_str(&format!("; {undecodable} messages do not decode"));
+                for note in &notes {
+                    description.push_str("; ");
+                    description.push_str(note);
                 }
                 Some(StageDamage {
-                    kinds,
-                    lost_messages: r.lost_messages + undecodable as u64,
+                    kinds: all_kinds,
+                    lost_messages: r.lost_messages + lost_here as u64,
                     lost_is_exact: r.lost_is_exact,
                     expected_messages: r.expected_messages,
                     description,
                     loss_entries,
                 })
             }
-            None if undecodable > 0 => Some(StageDamage {
-                kinds: vec!["undecodable message".into()],
-                lost_messages: undecodable as u64,
+            None if lost_here > 0 => Some(StageDamage {
+                description: format!("{}: {}", kinds.join(", "), notes.join("; ")),
+                kinds,
+                lost_messages: lost_here as u64,
                 lost_is_exact: true,
-                expected_messages: Some(log.messages.len() as u64),
-                description: format!(
-                    "undecodable message: {undecodable} of {} messages do not decode",
-                    log.messages.len()
-                ),
+                expected_messages: Some(self.messages as u64),
                 loss_entries,
             }),
             None => None,
         };
-        stages.push(StageRecording {
-            path: file.path.clone(),
-            stage,
-            instance,
-            complete: log.is_complete(),
+        StageRecording {
+            path: self.path,
+            stage: self.stage,
+            instance: self.instance,
+            complete: self.complete,
             problems,
             entries,
-            undecodable,
-            rejected,
+            undecodable: lost_here,
+            rejected: self.rejected,
             damage,
-        });
+        }
     }
-    if stages.is_empty() {
-        return Err(ReplayError::Empty(dir.to_path_buf()));
+}
+
+/// The run's full copies of the messages a reference may name, with their content hashes.
+struct FullCopies(Vec<(ContentHash, Message)>);
+
+impl FullCopies {
+    fn of<'a>(logs: impl Iterator<Item = &'a DecodedLog>) -> FullCopies {
+        let mut copies = Vec::new();
+        for log in logs {
+            for &(slot, hash) in &log.referable {
+                if let Some((_, Slot::Message(entry))) = log.slots.get(slot) {
+                    copies.push((hash, entry.message.clone()));
+                }
+            }
+        }
+        FullCopies(copies)
     }
-    Ok(RunRecording {
-        dir: dir.to_path_buf(),
-        stages,
-    })
+
+    /// The message `reference` names: the copy with its content hash and its header.
+    fn find(&self, reference: &MessageRef) -> Result<Message, String> {
+        let same_header = |m: &Message| m.header == reference.header;
+        if let Some((_, m)) = self
+            .0
+            .iter()
+            .find(|(hash, m)| *hash == reference.reference && same_header(m))
+        {
+            return Ok(m.clone());
+        }
+        let header = &reference.header;
+        let sender = match header.stage {
+            Stage::Worker => format!("worker-{}", header.instance),
+            stage => stage.name().to_string(),
+        };
+        let what = format!(
+            "the {} sent by {sender} (sequence {})",
+            header.schema, header.sequence
+        );
+        Err(if self.0.iter().any(|(_, m)| same_header(m)) {
+            format!(
+                "{what}: the run's copy does not match the reference's content hash \
+                 ({} bytes, CRC-32 {:08x})",
+                reference.reference.length, reference.reference.crc32
+            )
+        } else {
+            format!("{what}: no readable log of the run holds it")
+        })
+    }
 }
 
 /// Where a replayed stage first differs from its log.

@@ -338,8 +338,9 @@ fn run_stages(
 /// Perturbations drawn in the Foxglove scene of a recording.
 const SCENE_PERTURBATIONS: u64 = 30;
 
-/// Writes the `/plan/viz` Foxglove scene (the part, perturbations, and the
-/// ranked approach lines once there is a report).
+/// Writes a `/plan/viz` Foxglove scene update: without a report the part and its
+/// perturbations, with one the entities the plan adds to that (the ranked approach lines,
+/// `g*`, the summary label).
 pub fn log_scene<M: StageMachine>(
     plan: &mut StageHost<M>,
     model: Option<&pushgrasp_core::ObjectModel>,
@@ -348,7 +349,10 @@ pub fn log_scene<M: StageMachine>(
     let Some(model) = model.filter(|_| plan.recorder_mut().is_some()) else {
         return Ok(());
     };
-    let scene = scene_json(model, report, &scene_perturbations(model));
+    let scene = match report {
+        Some(_) => scene_json(model, report, &[]),
+        None => scene_json(model, None, &scene_perturbations(model)),
+    };
     write_scene(plan, &scene)
 }
 
@@ -358,14 +362,19 @@ fn scene_perturbations(model: &pushgrasp_core::ObjectModel) -> Vec<pushgrasp_cor
     (0..shown).map(|k| model.perturbation(k)).collect()
 }
 
-/// The `foxglove.SceneUpdate` JSON of `model` (and its plan), stamped now.
+/// The `foxglove.SceneUpdate` JSON, stamped now, of `model` and `perturbations`, or (with a
+/// report) of what its plan adds to that scene: the part and the perturbations are
+/// written once, at the start.
 fn scene_json(
     model: &pushgrasp_core::ObjectModel,
     report: Option<&pushgrasp_core::PlanReport>,
     perturbations: &[pushgrasp_core::Perturbation],
 ) -> Vec<u8> {
     let now = pushgrasp_log::now_ns().unwrap_or(0);
-    pushgrasp_scene::foxglove_scene_update_json(model, report, perturbations, now, 1.0)
+    match report {
+        Some(report) => pushgrasp_scene::foxglove_plan_update_json(model, report, now, 1.0),
+        None => pushgrasp_scene::foxglove_scene_update_json(model, None, perturbations, now, 1.0),
+    }
 }
 
 /// Logs a scene from [`scene_json`] on `/plan/viz`, when the plan stage records.
@@ -483,9 +492,6 @@ pub fn run_in_process(
         (Some(m), true) => Some((m, scene_perturbations(m))),
         _ => None,
     };
-    if let Some((m, perturbations)) = &scene_model {
-        write_scene(&mut plan, &scene_json(m, None, perturbations)).map_err(plan_fail)?;
-    }
 
     // The model goes into every inbox before any stage thread runs. Sent
     // later, one receiver could react to it (a worker's results) before the
@@ -515,13 +521,27 @@ pub fn run_in_process(
                 let (r, s) = (routes.clone(), config.cancel.clone());
                 handles.push(scope.spawn(move || stage_loop(vec![host], rx, r, s, None)));
             }
-
             // The plan process's own loop: progress and the result.
             let mut outcome = Err(RunError::Lost("aggregate"));
             let mut stop = None;
             let started = Instant::now();
             let mut deadline = config.deadline;
+            // The opening scene while the stages start on the model, not before they get it.
+            // A failure ends the run like any plan-stage error: the stages are shut down below.
+            let opening = match &scene_model {
+                Some((m, perturbations)) => {
+                    write_scene(&mut plan, &scene_json(m, None, perturbations))
+                }
+                None => Ok(()),
+            };
+            let opened = opening.is_ok();
+            if let Err(e) = opening {
+                outcome = Err(plan_fail(e));
+            }
             loop {
+                if !opened {
+                    break;
+                }
                 let wait = match deadline {
                     Some(d) => d
                         .saturating_duration_since(Instant::now())

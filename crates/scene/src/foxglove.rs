@@ -88,7 +88,37 @@ pub fn foxglove_scene_update_json(
     timestamp_ns: u64,
     scale: f64,
 ) -> Vec<u8> {
-    let mut scene = scene_update(model, report, perturbations, timestamp_ns, scale);
+    json_bytes(scene_update(
+        model,
+        report,
+        perturbations,
+        timestamp_ns,
+        scale,
+    ))
+}
+
+/// The entities that drawing `model`'s plan adds to its scene, `approaches`, `gstar` and
+/// `labels` of [`foxglove_scene_update`], as a `foxglove.SceneUpdate` of those alone (JSON
+/// bytes). After a scene of the model without a report it completes that scene: Foxglove
+/// adds or replaces entities by id, so the part and its perturbations stay, and the
+/// update is not written, or sent, a second time (they were about a seventh of a plan's
+/// scene, written at the end of a run, when nothing else runs).
+pub fn foxglove_plan_update_json(
+    model: &ObjectModel,
+    report: &PlanReport,
+    timestamp_ns: u64,
+    scale: f64,
+) -> Vec<u8> {
+    let mut scene = scene_update(model, Some(report), &[], timestamp_ns, scale);
+    scene.entities.retain(|e| !MODEL_ENTITIES.contains(&e.id));
+    json_bytes(scene)
+}
+
+/// The entities that show the model itself, not its plan.
+const MODEL_ENTITIES: &[&str] = &["pushgrasp/part", "pushgrasp/perturbations"];
+
+/// `scene` as JSON bytes, its points written by hand (see below).
+fn json_bytes(mut scene: SceneUpdate) -> Vec<u8> {
     // The points are most of a scene (an approach segment per candidate), and
     // serde's field-by-field path cost about 1,200 instructions per point, most
     // of a recorded run's scene time: the rest of the scene goes through serde,
@@ -192,8 +222,10 @@ impl serde_json::ser::Formatter for ShortNumbers {
                 }
                 return w.write_all(&buf[..len]);
             }
-        } else if v.trunc() == v && v.abs() < 1e15 && !(v == 0.0 && v.is_sign_negative()) {
+        } else if v.abs() < 1e15 && (v as i64) as f64 == v && !(v == 0.0 && v.is_sign_negative()) {
             // An integer below 10^15 reads back exactly; serde_json writes it as "N.0".
+            // (Tested through an `i64`, not `trunc`, which is a libm call on x86-64's base
+            // instruction set, one per coordinate of a scene.)
             let mut buf = [0u8; 20];
             let mut at = buf.len() - 2;
             buf[at..].copy_from_slice(b".0");

@@ -29,6 +29,6 @@ mod units;
 pub use color::{Rgb, q_color};
 pub use foxglove::{
     FOXGLOVE_FRAME, FOXGLOVE_SCENE_UPDATE_SCHEMA, FOXGLOVE_SCENE_UPDATE_SCHEMA_NAME,
-    foxglove_scene_update, foxglove_scene_update_json,
+    foxglove_plan_update_json, foxglove_scene_update, foxglove_scene_update_json,
 };
 pub use units::{length_unit_label, metres_per_unit};

@@ -22,7 +22,7 @@ fn planned(name: &str, n: usize) -> (ObjectModel, PlanReport) {
 }
 use pushgrasp_scene::{
     FOXGLOVE_FRAME, FOXGLOVE_SCENE_UPDATE_SCHEMA, FOXGLOVE_SCENE_UPDATE_SCHEMA_NAME,
-    foxglove_scene_update, foxglove_scene_update_json,
+    foxglove_plan_update_json, foxglove_scene_update, foxglove_scene_update_json,
 };
 use serde_json::Value;
 
@@ -208,6 +208,40 @@ fn the_json_bytes_are_the_value_message() {
         // The typed structs write no non-finite numbers (they would be `null`).
         assert!(!String::from_utf8_lossy(&bytes).contains("null"));
     }
+}
+
+#[test]
+fn a_plan_update_is_the_plan_s_entities_of_the_whole_scene() {
+    let (model, report) = planned("l_bracket", 20);
+    let perturbations: Vec<_> = (0..12).map(|k| model.perturbation(k)).collect();
+    let ts = 1_700_000_123_456_789_012;
+    let bytes = foxglove_plan_update_json(&model, &report, ts, 1.0);
+    let update: Value = serde_json::from_slice(&bytes).expect("the bytes are JSON");
+    assert_valid(&update);
+    let whole = foxglove_scene_update(&model, Some(&report), &perturbations, ts, 1.0);
+    let ids: Vec<&str> = update["entities"]
+        .as_array()
+        .expect("entities")
+        .iter()
+        .map(|e| e["id"].as_str().expect("an id"))
+        .collect();
+    assert_eq!(
+        ids,
+        [
+            "pushgrasp/approaches",
+            "pushgrasp/gstar",
+            "pushgrasp/labels"
+        ]
+    );
+    for id in ids {
+        assert_same_json(entity(&update, id), entity(&whole, id), id);
+    }
+    let start = foxglove_scene_update_json(&model, None, &perturbations, ts, 1.0);
+    assert!(
+        bytes.len()
+            < foxglove_scene_update_json(&model, Some(&report), &perturbations, ts, 1.0).len()
+                - start.len() / 2
+    );
 }
 
 #[test]
