@@ -52,8 +52,18 @@ pub(crate) fn evaluate_candidates(
 ) -> ShapeEvaluation {
     let mut outcomes = vec![Outcome::failed(Verdict::InvalidShape); candidates.len()];
     if validity == ShapeValidity::Simple || model.params.invalid_shapes == InvalidShapes::Evaluate {
-        let part = Part::new(perturbation.vertices.clone(), perturbation.center_of_mass);
+        let part = match scratch.part.take() {
+            Some(mut part) => {
+                part.rebuild(&perturbation.vertices, perturbation.center_of_mass);
+                part
+            }
+            None => Box::new(Part::new(
+                perturbation.vertices.clone(),
+                perturbation.center_of_mass,
+            )),
+        };
         evaluate_shape(candidates, &part, &model.push, scratch, &mut outcomes);
+        scratch.part = Some(part);
     }
     ShapeEvaluation {
         k: perturbation.index,

@@ -103,16 +103,76 @@ impl Outbox {
 }
 
 /// The key under which a receiver may drop a repeated message.
+///
+/// ```
+/// use pushgrasp_events::{Event, Tick};
+/// let tick = Event::Tick(Tick { now_ms: 5 });
+/// assert_eq!(pushgrasp_pipeline::idempotency_key(&tick, 1234567890), "seq=1234567890");
+/// ```
 pub fn idempotency_key(event: &Event, sequence: u64) -> String {
+    // Every message of a run gets one (a worker's every result), so the
+    // numbers are written by hand: `format!` cost more than the rest of
+    // stamping the header.
     match event {
-        Event::ObjectModel(m) => format!("model={}", m.model_id),
-        Event::PerturbationBatch(b) => format!("lease={}/attempt={}", b.lease, b.attempt),
-        Event::EvalResult(r) => format!("k={}", r.k),
-        Event::Progress(p) => format!("done={}", p.done),
-        Event::Stop(s) => format!("stop={}", s.perturbations),
-        Event::PlanResult(r) => format!("result={}", r.model_id),
-        Event::LeaseRequeued(l) => format!("requeue={}/worker={}", l.lease, l.worker),
-        Event::Allocation(a) => format!("round={}", a.round),
-        _ => format!("seq={sequence}"),
+        Event::ObjectModel(m) => ["model=", &m.model_id].concat(),
+        Event::PerturbationBatch(b) => {
+            numbered(&[("lease=", b.lease), ("/attempt=", b.attempt.into())])
+        }
+        Event::EvalResult(r) => numbered(&[("k=", r.k)]),
+        Event::Progress(p) => numbered(&[("done=", p.done)]),
+        Event::Stop(s) => numbered(&[("stop=", s.perturbations)]),
+        Event::PlanResult(r) => ["result=", &r.model_id].concat(),
+        Event::LeaseRequeued(l) => {
+            numbered(&[("requeue=", l.lease), ("/worker=", l.worker.into())])
+        }
+        Event::Allocation(a) => numbered(&[("round=", a.round)]),
+        _ => numbered(&[("seq=", sequence)]),
+    }
+}
+
+/// Each text followed by its number in decimal, as `format!` writes them,
+/// into one string allocated once.
+fn numbered(parts: &[(&str, u64)]) -> String {
+    let mut text = String::with_capacity(parts.iter().map(|(prefix, _)| prefix.len() + 20).sum());
+    for &(prefix, n) in parts {
+        text.push_str(prefix);
+        let mut digits = [0u8; 20];
+        let mut start = digits.len();
+        let mut rest = n;
+        loop {
+            start -= 1;
+            digits[start] = b'0' + (rest % 10) as u8;
+            rest /= 10;
+            if rest == 0 {
+                break;
+            }
+        }
+        // ASCII digits, so always valid.
+        text.push_str(std::str::from_utf8(&digits[start..]).unwrap_or_default());
+    }
+    text
+}
+
+#[cfg(test)]
+mod tests {
+    use super::numbered;
+
+    #[test]
+    fn numbers_are_written_as_format_writes_them() {
+        for n in [
+            0,
+            1,
+            9,
+            10,
+            99,
+            100,
+            12_345,
+            u64::from(u32::MAX),
+            u64::MAX - 1,
+            u64::MAX,
+        ] {
+            assert_eq!(numbered(&[("k=", n)]), format!("k={n}"));
+            assert_eq!(numbered(&[("a=", n), ("/b=", 7)]), format!("a={n}/b=7"));
+        }
     }
 }

@@ -196,6 +196,9 @@ pub struct Scratch {
     geometries: Vec<PushGeometry>,
     frame: Option<EdgeFrame>,
     closure: ClosureScratch,
+    /// The last shape evaluated, whose buffers the next one reuses (boxed:
+    /// a stage keeps its scratch inline).
+    pub(crate) part: Option<Box<Part>>,
 }
 
 /// Evaluates every candidate of `candidates` on `part`, writing one outcome
@@ -222,6 +225,7 @@ pub fn evaluate_shape(
         geometries,
         frame,
         closure,
+        part: _,
     } = scratch;
     pending.clear();
     geometries.clear();

@@ -53,6 +53,17 @@ impl Part {
         Part::build(vertices, center_of_mass, indexed)
     }
 
+    /// [`Part::new`] in place: the same part, built in this one's buffers
+    /// (the planner evaluates one perturbed shape after another).
+    pub fn rebuild(&mut self, vertices: &[Point], center_of_mass: Point) {
+        self.vertices.clear();
+        self.vertices.extend_from_slice(vertices);
+        self.edges.clear();
+        self.edges.extend(edge_data(vertices));
+        self.center_of_mass = center_of_mass;
+        self.index = (vertices.len() >= INDEXED_FROM_VERTICES).then(|| EdgeIndex::new(vertices));
+    }
+
     /// [`Part::new`] with an [`EdgeIndex`] whatever the vertex count, so that
     /// tests can check the indexed searches on small outlines too.
     pub fn with_index(vertices: Vec<Point>, center_of_mass: Point) -> Part {
@@ -60,26 +71,7 @@ impl Part {
     }
 
     fn build(vertices: Vec<Point>, center_of_mass: Point, indexed: bool) -> Part {
-        let n = vertices.len();
-        let edges = (0..n)
-            .map(|i| {
-                let a = vertices[i];
-                let b = vertices[(i + 1) % n];
-                let d = b - a;
-                let length = d.norm();
-                let tangent = if length > 0.0 {
-                    d / length
-                } else {
-                    Vector::zeros()
-                };
-                EdgeData {
-                    start: a,
-                    tangent,
-                    inward_normal: perp(tangent),
-                    length,
-                }
-            })
-            .collect();
+        let edges = edge_data(&vertices).collect();
         let index = indexed.then(|| EdgeIndex::new(&vertices));
         Part {
             vertices,
@@ -135,4 +127,26 @@ impl Part {
             ShapeValidity::Simple
         }
     }
+}
+
+/// The edges of the closed outline `vertices`, from each vertex to the next.
+fn edge_data(vertices: &[Point]) -> impl Iterator<Item = EdgeData> + '_ {
+    let n = vertices.len();
+    (0..n).map(move |i| {
+        let a = vertices[i];
+        let b = vertices[(i + 1) % n];
+        let d = b - a;
+        let length = d.norm();
+        let tangent = if length > 0.0 {
+            d / length
+        } else {
+            Vector::zeros()
+        };
+        EdgeData {
+            start: a,
+            tangent,
+            inward_normal: perp(tangent),
+            length,
+        }
+    })
 }
