@@ -299,6 +299,10 @@ impl PushGeometry {
     }
 
     /// Runs Z1-Z5 in order and stops at the first failure.
+    // Forced inline: since the contact search for a lone candidate became a
+    // third caller of `settle_push`, the compiler kept this out of line, and
+    // that cost the fixed planner 4.6% more instructions at rho 20, |Phi| 9.
+    #[inline(always)]
     pub fn check(
         &self,
         part: &Part,
