@@ -310,6 +310,34 @@ fn an_empty_or_absent_stage_log_is_damage_not_a_failure_or_success() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// Since protocol 3 the object model is held in full by `contour.mcap` alone, and the
+/// other stages log a reference to it. Without that file every stage that received the
+/// model is damaged (exit 5), named, with the reference it cannot resolve; with the file
+/// back, the same run verifies.
+#[test]
+fn a_reference_no_log_resolves_is_damage_and_names_the_missing_message() {
+    let dir = temp_dir("unresolved");
+    let run = record(&dir, "audit-unresolved");
+    let contour = run.join("contour.mcap");
+    let kept = dir.join("contour.mcap.kept");
+    std::fs::rename(&contour, &kept).unwrap();
+    let o = pushgrasp(&["replay", run.to_str().unwrap(), "--verify"]);
+    assert_eq!(o.status.code(), Some(5), "{}", text(&o));
+    for stage in ["aggregate", "perturb", "worker-0", "worker-1"] {
+        let named = format!("{stage}.mcap): unresolved reference");
+        assert!(text(&o).contains(&named), "{stage}: {}", text(&o));
+    }
+    assert!(
+        text(&o).contains("pushgrasp.ObjectModel sent by contour"),
+        "{}",
+        text(&o)
+    );
+    std::fs::rename(&kept, &contour).unwrap();
+    let o = pushgrasp(&["replay", run.to_str().unwrap(), "--verify"]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// The end-to-end divergence: a run recorded by the binary, one worker's logged verdict
 /// changed in a log that stays undamaged and complete, so that today's code computes
 /// something else from the same inputs. `replay --verify` exits 4 (not 5, not 0) and names
