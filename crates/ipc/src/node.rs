@@ -553,12 +553,28 @@ mod tests {
             "{err}"
         );
 
-        // Without the planted file the same creation succeeds (the helper threads that were
-        // left waiting on it fail once it is gone).
+        // Without the planted file the same creation succeeds.
         std::fs::remove_file(&planted).unwrap();
         let node = create_node_bounded(name(), &iox, NODE_CREATION_LIMIT, || false).unwrap();
         drop(node);
-        crate::cleanup_prefix(&cfg).unwrap();
+        // The two helper threads the callers gave up on may now create their "stuck" nodes
+        // too, and drop them as soon as they find no receiver: until then the prefix is in
+        // use (a CI run saw both alive). Wait for them, within the creation limit.
+        let waited = std::time::Instant::now();
+        loop {
+            match crate::cleanup_prefix(&cfg) {
+                Err(IpcError::PrefixInUse { alive, .. })
+                    if alive.iter().all(|node| node == "stuck")
+                        && waited.elapsed() < NODE_CREATION_LIMIT =>
+                {
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+                other => {
+                    other.unwrap();
+                    break;
+                }
+            }
+        }
     }
 
     /// The node counter is born owner-only: iceoryx2 opens the segment pushgrasp made instead
