@@ -102,7 +102,9 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
                 };
                 let extra = match (s.rejected, s.undecodable) {
                     (0, 0) => String::new(),
-                    (r, u) => format!(" [{r} rejected inputs, {u} undecodable log messages]"),
+                    (r, u) => format!(
+                        " [{r} rejected inputs, {u} log messages undecodable or unresolved]"
+                    ),
                 };
                 println!("{:<12} {status}{extra}", s.stage);
             }

@@ -191,13 +191,18 @@ pub(crate) fn decode_typed<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Resu
     cbor::from_slice::<WireTyped<T>>(bytes).map(|w| w.body)
 }
 
-/// Encodes `event` with `header` (whose `schema` and `version` are set here).
-pub fn encode(header: &Header, event: &Event) -> Vec<u8> {
-    let header = Header {
+/// `header` with the `schema` and `version` of `event`'s encoding.
+fn stamped(header: &Header, event: &Event) -> Header {
+    Header {
         schema: event.schema().to_string(),
         version: SCHEMA_VERSION,
         ..header.clone()
-    };
+    }
+}
+
+/// Encodes `event` with `header` (whose `schema` and `version` are set here).
+pub fn encode(header: &Header, event: &Event) -> Vec<u8> {
+    let header = stamped(header, event);
     let hint = encoded_size_hint(event.schema());
     let mut out = Vec::with_capacity(hint.map_or(0, |h| h.load(Ordering::Relaxed)));
     let result = event.with_body(|body| body.write_cbor(&header, &mut out));
@@ -214,11 +219,7 @@ pub fn encode(header: &Header, event: &Event) -> Vec<u8> {
 /// bytes.
 #[doc(hidden)]
 pub fn encode_with_ciborium(header: &Header, event: &Event) -> Vec<u8> {
-    let header = Header {
-        schema: event.schema().to_string(),
-        version: SCHEMA_VERSION,
-        ..header.clone()
-    };
+    let header = stamped(header, event);
     let mut out = Vec::new();
     let result = event.with_body(|body| body.write_cbor_with_ciborium(&header, &mut out));
     debug_assert!(result.is_ok(), "{result:?}");

@@ -134,21 +134,10 @@ pub fn idempotency_key(event: &Event, sequence: u64) -> String {
 /// into one string allocated once.
 fn numbered(parts: &[(&str, u64)]) -> String {
     let mut text = String::with_capacity(parts.iter().map(|(prefix, _)| prefix.len() + 20).sum());
+    let mut digits = itoa::Buffer::new();
     for &(prefix, n) in parts {
         text.push_str(prefix);
-        let mut digits = [0u8; 20];
-        let mut start = digits.len();
-        let mut rest = n;
-        loop {
-            start -= 1;
-            digits[start] = b'0' + (rest % 10) as u8;
-            rest /= 10;
-            if rest == 0 {
-                break;
-            }
-        }
-        // ASCII digits, so always valid.
-        text.push_str(std::str::from_utf8(&digits[start..]).unwrap_or_default());
+        text.push_str(digits.format(n));
     }
     text
 }
