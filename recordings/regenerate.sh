@@ -12,7 +12,10 @@
 # golden-protocol2-l_bracket: golden-l_bracket as build b2683f4 recorded it (protocol 2:
 # every stage logs the object model and the plan result it received in full), kept as
 # the proof that protocol-2 recordings verify after protocol 3 (received models and
-# results logged by reference).
+# results logged by reference). Nor golden-protocol3-l_bracket: golden-l_bracket as build
+# 7776644 recorded it (protocol 3: the aggregator logs every evaluation result it receives
+# in full), the proof that protocol-3 recordings verify after protocol 4 (received
+# evaluation results logged by reference).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --quiet

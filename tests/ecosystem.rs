@@ -152,6 +152,7 @@ fn a_generic_python_reader_validates_every_logged_message() {
         "golden-plug",
         "golden-rectangle",
         "golden-protocol2-l_bracket",
+        "golden-protocol3-l_bracket",
     ] {
         files.extend(mcap_files(&workspace().join("recordings").join(golden)));
     }

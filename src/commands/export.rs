@@ -224,7 +224,15 @@ fn copy_channels(
         };
         writer.write(channel, message.log_time, &data)?;
         copied += 1;
-        if message.message_encoding.as_ref() == "cbor"
+        if message.schema_name.as_deref() == Some(pushgrasp_events::MESSAGE_REF_SCHEMA) {
+            // A result the aggregator logged by reference (protocol 4) was folded then too.
+            if let Ok(reference) = pushgrasp_events::MessageRef::decode(&message.data)
+                && reference.header.schema == "pushgrasp.EvalResult"
+                && file.name.stage == "aggregate"
+            {
+                gathered.folded.push(message.log_time);
+            }
+        } else if message.message_encoding.as_ref() == "cbor"
             && let Ok(decoded) = pushgrasp_events::decode(&message.data)
         {
             gather(

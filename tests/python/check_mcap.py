@@ -156,8 +156,13 @@ def check_export(path, perturbations):
         if not 0.0 < width < 2.0:
             failures.append(f"/scene part is {width} m wide")
         print(f"{path}: scene part width {width:.4f} m")
-    eval_results = by_topic.get("/aggregate/in/eval_result", [])
-    if eval_results and not isinstance(eval_results[0][2]["body"]["verdicts"], str):
+    # Full results are in the workers' logs (the aggregator's refer to them, protocol 4).
+    eval_results = [entry for topic, entries in sorted(by_topic.items())
+                    if topic.startswith("/worker-") and topic.endswith("/out/eval_result")
+                    for entry in entries]
+    if not eval_results:
+        failures.append(f"no worker's evaluation results; have {sorted(by_topic)}")
+    elif not isinstance(eval_results[0][2]["body"]["verdicts"], str):
         failures.append("verdicts are not a base64 string in JSON")
     print(f"{path}: {len(messages)} messages on {len(by_topic)} channels")
     return failures

@@ -41,7 +41,8 @@ pub struct RunInfo {
     /// goes out in leases of at most `batch_size`, and batches carry no validity. 2: one
     /// lease per worker and round, and each batch carries its perturbations' validity.
     /// 3: as 2, and the stages receiving the object model or the plan result log a
-    /// reference to the copy its sender logged (`pushgrasp.MessageRef`).
+    /// reference to the copy its sender logged (`pushgrasp.MessageRef`). 4: as 3, and the
+    /// aggregator logs the evaluation results it receives by reference as well.
     #[serde(default = "RunInfo::first_protocol")]
     #[schemars(default = "RunInfo::first_protocol")]
     pub protocol: u32,
@@ -59,7 +60,7 @@ impl RunInfo {
     }
 
     /// The protocol new runs use.
-    pub const CURRENT_PROTOCOL: u32 = 3;
+    pub const CURRENT_PROTOCOL: u32 = 4;
 }
 
 /// The part to plan for, as given by the user.

@@ -27,8 +27,8 @@ mod reference;
 
 pub use body::*;
 pub use reference::{
-    ContentHash, FIRST_REFERENCE_PROTOCOL, MESSAGE_REF_SCHEMA, MessageRef, REFERENCED_SCHEMAS,
-    message_ref_schema_json, received_by_reference,
+    ContentHash, FIRST_REFERENCE_PROTOCOL, FIRST_RESULT_REFERENCE_PROTOCOL, MESSAGE_REF_SCHEMA,
+    MessageRef, REFERENCED_SCHEMAS, message_ref_schema_json, received_by_reference,
 };
 
 use std::sync::atomic::{AtomicUsize, Ordering};

@@ -7,9 +7,13 @@
 //! the run's answer (and its second copy when the aggregator's log is damaged);
 //! every other stage that receives one logs a [`MessageRef`] in its place: the
 //! header of the message as it arrived and the length and CRC-32 of its bytes
-//! ([`received_by_reference`]). A reader resolves a reference by that content
-//! hash among the run's full messages and checks the header, so replay feeds
-//! each stage exactly the message it received.
+//! ([`received_by_reference`]). From protocol 4 on the evaluation results are
+//! logged that way too: in full by the worker that sent them, by reference by
+//! the aggregator (they were half of a run's logged bytes). A worker's log
+//! holds each result before the result is sent (its chunk ends after every
+//! batch), so a killed worker leaves every result it sent readable. A reader
+//! resolves a reference by that content hash among the run's full messages and
+//! checks the header, so replay feeds each stage exactly the message it received.
 
 use serde::{Deserialize, Serialize};
 
@@ -18,19 +22,32 @@ use crate::{DecodeError, Header, Stage};
 /// The schema name of a reference record.
 pub const MESSAGE_REF_SCHEMA: &str = "pushgrasp.MessageRef";
 
-/// Messages that stages receiving them log as a [`MessageRef`] (protocol 3 on; see
-/// [`received_by_reference`]).
-pub const REFERENCED_SCHEMAS: &[&str] = &["pushgrasp.ObjectModel", "pushgrasp.PlanResult"];
+/// Messages that stages receiving them may log as a [`MessageRef`]: a reader resolves
+/// references among the full copies of these (see [`received_by_reference`] for which
+/// protocol references which).
+pub const REFERENCED_SCHEMAS: &[&str] = &[
+    "pushgrasp.ObjectModel",
+    "pushgrasp.PlanResult",
+    "pushgrasp.EvalResult",
+];
 
-/// The first protocol whose receivers log [`REFERENCED_SCHEMAS`] by reference.
+/// The first protocol whose receivers log the object model and the plan result by
+/// reference.
 pub const FIRST_REFERENCE_PROTOCOL: u32 = 3;
 
+/// The first protocol whose receivers log evaluation results by reference.
+pub const FIRST_RESULT_REFERENCE_PROTOCOL: u32 = 4;
+
 /// Whether `stage`, in a run of `protocol`, logs a received message of `schema` as a
-/// [`MessageRef`] rather than in full.
+/// [`MessageRef`] rather than in full. The plan keeps its own full copy of the plan
+/// result: its log is the run's answer.
 pub fn received_by_reference(stage: Stage, schema: &str, protocol: u32) -> bool {
-    protocol >= FIRST_REFERENCE_PROTOCOL
-        && REFERENCED_SCHEMAS.contains(&schema)
-        && !(stage == Stage::Plan && schema == "pushgrasp.PlanResult")
+    match schema {
+        "pushgrasp.ObjectModel" => protocol >= FIRST_REFERENCE_PROTOCOL,
+        "pushgrasp.PlanResult" => protocol >= FIRST_REFERENCE_PROTOCOL && stage != Stage::Plan,
+        "pushgrasp.EvalResult" => protocol >= FIRST_RESULT_REFERENCE_PROTOCOL,
+        _ => false,
+    }
 }
 
 /// A received message, logged by reference to the full copy its sender logged.
@@ -45,7 +62,7 @@ pub struct MessageRef {
 }
 
 /// Length and CRC-32 of a message's encoded bytes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ContentHash {
     /// Length of the referenced message's CBOR bytes.

@@ -259,6 +259,38 @@ fn a_reference_round_trips_validates_and_matches_only_its_message() {
     assert!(MessageRef::decode(&record[..record.len() - 1]).is_err());
 }
 
+/// What each protocol logs by reference: nothing before 3; the model and (except in the
+/// plan's own log) the plan result from 3; the evaluation results as well from 4.
+#[test]
+fn each_protocol_references_what_it_says() {
+    let (model, result, eval) = (
+        "pushgrasp.ObjectModel",
+        "pushgrasp.PlanResult",
+        "pushgrasp.EvalResult",
+    );
+    for protocol in [1, 2] {
+        for schema in [model, result, eval] {
+            assert!(!received_by_reference(Stage::Aggregate, schema, protocol));
+        }
+    }
+    assert!(received_by_reference(Stage::Worker, model, 3));
+    assert!(received_by_reference(Stage::Perturb, result, 3));
+    assert!(!received_by_reference(Stage::Plan, result, 3));
+    assert!(!received_by_reference(Stage::Aggregate, eval, 3));
+    assert!(received_by_reference(Stage::Aggregate, eval, 4));
+    assert!(!received_by_reference(Stage::Plan, result, 4));
+    assert!(!received_by_reference(
+        Stage::Aggregate,
+        "pushgrasp.Progress",
+        4
+    ));
+    let current = RunInfo::CURRENT_PROTOCOL;
+    assert!(received_by_reference(Stage::Aggregate, eval, current));
+    for schema in [model, result, eval] {
+        assert!(REFERENCED_SCHEMAS.contains(&schema));
+    }
+}
+
 #[test]
 fn a_message_of_one_type_fails_another_types_schema() {
     let bytes = &encoded_samples()[10]; // a Tick

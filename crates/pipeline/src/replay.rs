@@ -14,7 +14,7 @@
 //! the code computing something else ([`Outcome::Diverged`]) from one that
 //! could not be completed because data were lost ([`Outcome::Damaged`]).
 
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::path::{Path, PathBuf};
 
 use pushgrasp_core::plan::Aggregator;
@@ -473,16 +473,17 @@ impl DecodedLog {
     }
 }
 
-/// The run's full copies of the messages a reference may name, with their content hashes.
-struct FullCopies(Vec<(ContentHash, Message)>);
+/// The run's full copies of the messages a reference may name, by their content hashes
+/// (from protocol 4 on every evaluation result is one: a lookup, not a scan, per reference).
+struct FullCopies(HashMap<ContentHash, Vec<Message>>);
 
 impl FullCopies {
     fn of<'a>(logs: impl Iterator<Item = &'a DecodedLog>) -> FullCopies {
-        let mut copies = Vec::new();
+        let mut copies: HashMap<ContentHash, Vec<Message>> = HashMap::new();
         for log in logs {
             for &(slot, hash) in &log.referable {
                 if let Some((_, Slot::Message(entry))) = log.slots.get(slot) {
-                    copies.push((hash, entry.message.clone()));
+                    copies.entry(hash).or_default().push(entry.message.clone());
                 }
             }
         }
@@ -492,10 +493,10 @@ impl FullCopies {
     /// The message `reference` names: the copy with its content hash and its header.
     fn find(&self, reference: &MessageRef) -> Result<Message, String> {
         let same_header = |m: &Message| m.header == reference.header;
-        if let Some((_, m)) = self
+        if let Some(m) = self
             .0
-            .iter()
-            .find(|(hash, m)| *hash == reference.reference && same_header(m))
+            .get(&reference.reference)
+            .and_then(|copies| copies.iter().find(|m| same_header(m)))
         {
             return Ok(m.clone());
         }
@@ -508,7 +509,7 @@ impl FullCopies {
             "the {} sent by {sender} (sequence {})",
             header.schema, header.sequence
         );
-        Err(if self.0.iter().any(|(_, m)| same_header(m)) {
+        Err(if self.0.values().flatten().any(same_header) {
             format!(
                 "{what}: the run's copy does not match the reference's content hash \
                  ({} bytes, CRC-32 {:08x})",
