@@ -36,7 +36,7 @@ mod worker;
 
 pub use admission::{admissible, senders_of};
 pub use aggregate::AggregateStage;
-pub use contour::ContourStage;
+pub use contour::{ContourStage, ModelMemo};
 pub use host::{HostError, Outgoing, StageHost};
 pub use machine::{Outbox, StageError, StageMachine, idempotency_key};
 pub use perturb::{PerturbConfig, PerturbStage};

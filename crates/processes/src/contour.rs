@@ -6,7 +6,7 @@
 use pushgrasp_events::Stage;
 use pushgrasp_ipc::{IpcNode, Role, WaitLoop, Wake};
 use pushgrasp_pipeline::routing::{self, Channel};
-use pushgrasp_pipeline::{HostError, StageHost};
+use pushgrasp_pipeline::{HostError, Machine, ModelMemo, StageHost};
 
 use crate::commands::{RunEnd, check_during_run};
 use crate::common::{Dependencies, MAX_SLEEP, ProcessError, StageOptions, TICK, recorder};
@@ -31,18 +31,22 @@ pub fn run(options: &StageOptions) -> Result<(), ProcessError> {
     if options.warm {
         let ports = Ports::open(options)?;
         let mut deps = Dependencies::new([Role::Plan]);
+        // The last model built, for the next run that asks for the same part.
+        let mut memo = None;
         return crate::commands::serve(
             options,
             || {
                 ports.model_pub.refresh()?;
                 deps.check(&ports.node)
             },
-            |options, start, info, commands| one_run(&ports, options, start, info, Some(commands)),
+            |options, start, info, commands| {
+                one_run(&ports, options, start, info, Some(commands), &mut memo)
+            },
         );
     }
     let (start, info) = crate::bootstrap::start()?;
     let ports = Ports::open(options)?;
-    one_run(&ports, options, start, &info, None).map(drop)
+    one_run(&ports, options, start, &info, None, &mut None).map(drop)
 }
 
 fn one_run(
@@ -51,15 +55,20 @@ fn one_run(
     start: Vec<crate::bootstrap::Received>,
     info: &pushgrasp_events::RunInfo,
     mut commands: Option<&mut crate::commands::Commands>,
+    memo: &mut Option<ModelMemo>,
 ) -> Result<RunEnd, ProcessError> {
     let Ports { node, model_pub } = ports;
     let input = match commands {
         Some(_) => pushgrasp_ipc::InputFd::stdin(),
         None => None,
     };
-    let mut host = StageHost::for_run(
-        info,
-        Stage::Contour,
+    let machine = match Machine::for_run(info, Stage::Contour, 0) {
+        Machine::Contour(stage) => Machine::Contour(stage.with_memo(memo.take())),
+        other => other,
+    };
+    let mut host = StageHost::new(
+        machine,
+        &info.run_id,
         0,
         recorder(options, info, Stage::Contour, None)?,
     );
@@ -75,6 +84,9 @@ fn one_run(
             }
             Err(e) => return Err(e.into()),
         };
+        if let Machine::Contour(stage) = host.machine() {
+            memo.clone_from(&stage.memo().cloned());
+        }
         for out in out {
             if routing::route(&out.event).channel == Channel::Model {
                 model_pub.send(&out.bytes)?;
