@@ -53,6 +53,7 @@ pub fn run_info(run_id: &str, params: &PlanParams, mode: &str, workers: u32) -> 
         progress_every: 0,
         leases_per_worker: 2,
         protocol: RunInfo::CURRENT_PROTOCOL,
+        workers_draw: true,
     }
 }
 

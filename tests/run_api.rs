@@ -68,6 +68,7 @@ fn run_info(run_id: &str, mode: &Mode, workers: u32) -> RunInfo {
         progress_every: 0,
         leases_per_worker: 2,
         protocol: RunInfo::CURRENT_PROTOCOL,
+        workers_draw: true,
     }
 }
 

@@ -71,6 +71,7 @@ fn run(run_id: &str, request: PlanRequest, workers: u32) -> Run {
         progress_every: 0,
         leases_per_worker: 2,
         protocol: RunInfo::CURRENT_PROTOCOL,
+        workers_draw: true,
     };
     Run::new(info, request, workers, Mode::InProcess)
 }

@@ -46,6 +46,13 @@ pub struct RunInfo {
     #[serde(default = "RunInfo::first_protocol")]
     #[schemars(default = "RunInfo::first_protocol")]
     pub protocol: u32,
+    /// Whether each worker draws the perturbations of its leases itself (a perturbation
+    /// is a pure function of the seed and `k`): batches then carry only their `k` range
+    /// and grasp subset, no perturbations and no validity, and the perturb stage draws
+    /// nothing. Recordings made before the field existed lack it: there the perturb stage
+    /// drew every perturbation and sent it in its batch.
+    #[serde(default)]
+    pub workers_draw: bool,
 }
 
 impl RunInfo {
@@ -290,6 +297,8 @@ pub struct PerturbationBatch {
     pub k_end: u64,
     /// Candidate indices to evaluate; `None` means all.
     pub grasps: Option<Vec<u32>>,
+    /// Perturbations `k_start..k_end`; empty in a run whose workers draw them
+    /// (`RunInfo::workers_draw`).
     pub perturbations: Vec<Perturbation>,
     /// Each perturbation's validity as the perturb stage found it drawing
     /// it, so that the worker does not test it again. Absent (the worker
@@ -332,7 +341,8 @@ pub struct EvalResult {
     #[serde(with = "serde_bytes")]
     #[schemars(with = "String", extend("contentEncoding" = "base64"))]
     pub aligned_edges: Vec<u8>,
-    /// Evaluation time in nanoseconds (a measurement: not replayed).
+    /// Evaluation time in nanoseconds, the draw included when the worker drew the
+    /// perturbation (a measurement: not replayed).
     pub eval_ns: u64,
 }
 

@@ -47,6 +47,7 @@ fn samples() -> Vec<Event> {
             progress_every: 0,
             leases_per_worker: 1,
             protocol: RunInfo::CURRENT_PROTOCOL,
+            workers_draw: true,
         }),
         Event::PlanRequest(PlanRequest {
             shape: ShapeInput {

@@ -16,6 +16,11 @@
 //! before the previous one is folded, so several decided rounds may wait
 //! here to be issued, in order.
 //!
+//! In a run whose workers draw their perturbations (`RunInfo::workers_draw`,
+//! every new run) a lease is only its `k` range and subset, and this stage
+//! draws nothing: drawing was most of its work, and it ran on the thread (or
+//! process) every round waits for, whatever the number of workers.
+//!
 //! A worker may keep several requests open (the run's `leases_per_worker`):
 //! it then holds several leases, and parked requests are served one at a
 //! time, the worker with the most parked (the fewest leases in hand) first.
@@ -44,6 +49,9 @@ pub struct PerturbConfig {
     /// The run's `RunInfo::protocol`: below 2, rounds are split into leases of at most
     /// `batch_size` and batches carry no validity, as recordings of then expect.
     pub protocol: u32,
+    /// The run's `RunInfo::workers_draw`: batches carry no perturbations, and
+    /// nothing is drawn here.
+    pub workers_draw: bool,
 }
 
 impl PerturbConfig {
@@ -54,6 +62,7 @@ impl PerturbConfig {
             lease_timeout_ms: info.lease_timeout_ms,
             workers: info.workers.max(1),
             protocol: info.protocol,
+            workers_draw: info.workers_draw,
         }
     }
 }
@@ -65,6 +74,7 @@ impl Default for PerturbConfig {
             lease_timeout_ms: 10_000,
             workers: 1,
             protocol: pushgrasp_events::RunInfo::CURRENT_PROTOCOL,
+            workers_draw: true,
         }
     }
 }
@@ -217,13 +227,16 @@ impl PerturbStage {
             attempt,
             grasps,
         } = pending;
-        let (perturbations, validity) = (k_start..k_end)
-            .map(|k| {
-                self.drawn
-                    .remove(&k)
-                    .unwrap_or_else(|| model.perturbation_with_validity(k))
-            })
-            .unzip();
+        let (perturbations, validity): (Vec<_>, Vec<_>) = match self.config.workers_draw {
+            true => (Vec::new(), Vec::new()),
+            false => (k_start..k_end)
+                .map(|k| {
+                    self.drawn
+                        .remove(&k)
+                        .unwrap_or_else(|| model.perturbation_with_validity(k))
+                })
+                .unzip(),
+        };
         // Drawn ahead but now behind the issued range (a decision moved past them).
         self.drawn = self.drawn.split_off(&self.next_k);
         let lease = self.next_lease;
@@ -248,7 +261,7 @@ impl PerturbStage {
             k_end,
             grasps,
             perturbations,
-            validity: (self.config.protocol >= 2).then_some(validity),
+            validity: (self.config.protocol >= 2 && !self.config.workers_draw).then_some(validity),
         }))
     }
 
@@ -511,9 +524,10 @@ impl StageMachine for PerturbStage {
 
     /// Draws the next perturbation not yet drawn, up to [`PerturbStage::draw_ahead_end`].
     /// Under an adaptive policy too: a perturbation does not depend on the
-    /// grasps it will be evaluated on, only on `k`.
+    /// grasps it will be evaluated on, only on `k`. Nothing in a run whose
+    /// workers draw (`RunInfo::workers_draw`).
     fn prepare(&mut self) -> bool {
-        if self.stopped {
+        if self.stopped || self.config.workers_draw {
             return false;
         }
         let end = self.draw_ahead_end();

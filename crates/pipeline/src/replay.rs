@@ -1299,7 +1299,11 @@ pub fn explain_logged(
     let perturbation = run
         .events()
         .find_map(|e| match e {
-            Event::PerturbationBatch(b) => b.perturbations.iter().find(|p| p.index == k),
+            // A run whose workers draw sends only the range: draw it as they did.
+            Event::PerturbationBatch(b) if b.perturbations.is_empty() => (b.k_start..b.k_end)
+                .contains(&k)
+                .then(|| model.perturbation(k)),
+            Event::PerturbationBatch(b) => b.perturbations.iter().find(|p| p.index == k).cloned(),
             _ => None,
         })
         .ok_or_else(|| {
@@ -1309,7 +1313,7 @@ pub fn explain_logged(
                 ReplayError::Missing(format!("perturbation {k} is not in the logs (not sampled)"))
             }
         })?;
-    let part = Part::new(perturbation.vertices.clone(), perturbation.center_of_mass);
+    let part = Part::new(perturbation.vertices, perturbation.center_of_mass);
     let approach = Approach {
         origin: candidate.point,
         direction: candidate.direction,

@@ -200,7 +200,7 @@ pub fn resume(run: &RunRecording) -> Result<Resumed, ResumeError> {
         let instance = free_instance(run, Stage::Worker, info.workers);
         let recorder = Recorder::create(&record_dir, info, Stage::Worker, Some(instance))?;
         let mut worker = StageHost::new(
-            WorkerStage::new(instance, info.leases_per_worker),
+            WorkerStage::new(instance, info.leases_per_worker).drawing(info.workers_draw),
             &info.run_id,
             instance,
             Some(recorder),
@@ -225,7 +225,10 @@ pub fn resume(run: &RunRecording) -> Result<Resumed, ResumeError> {
                 k_start: range.start,
                 k_end: range.end,
                 grasps: None,
-                perturbations: range.clone().map(|k| model.perturbation(k)).collect(),
+                perturbations: match info.workers_draw {
+                    true => Vec::new(),
+                    false => range.clone().map(|k| model.perturbation(k)).collect(),
+                },
                 validity: None,
             });
             let mut header = batches.header_for(&event);

@@ -74,6 +74,7 @@ impl Machine {
             }
             Stage::Worker => Machine::Worker(
                 WorkerStage::new(instance, info.leases_per_worker)
+                    .drawing(info.workers_draw)
                     .with_eval_threads(worker_eval_threads(info)),
             ),
             Stage::Aggregate => Machine::Aggregate(AggregateStage::new(info.progress_every)),

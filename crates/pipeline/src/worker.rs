@@ -5,6 +5,11 @@
 //! With the run's `leases_per_worker` at 2 the worker asks twice when the model
 //! comes, so one request stays open while it evaluates: its next lease is on the
 //! way (or already there) when a batch is done.
+//!
+//! In a run whose workers draw (`RunInfo::workers_draw`), a batch is only a `k`
+//! range and a subset: the worker draws each perturbation itself, a pure
+//! function of the seed and `k`, so the drawing is spread over the workers
+//! instead of serialised in the perturb stage.
 
 use std::time::Instant;
 
@@ -30,6 +35,8 @@ pub struct WorkerStage {
     helper_scratch: Vec<Scratch>,
     /// The last subset prepared: a round's leases share it.
     subset: Option<Box<GraspSubset>>,
+    /// Whether batches come without perturbations, to be drawn here.
+    draws: bool,
     finished: bool,
 }
 
@@ -45,8 +52,16 @@ impl WorkerStage {
             eval_threads: 1,
             helper_scratch: Vec::new(),
             subset: None,
+            draws: false,
             finished: false,
         }
+    }
+
+    /// The same worker drawing the perturbations of its batches itself (the run's
+    /// `RunInfo::workers_draw`), instead of taking those the batch carries.
+    pub fn drawing(mut self, draws: bool) -> WorkerStage {
+        self.draws = draws;
+        self
     }
 
     /// The same worker evaluating each batch on `threads` threads (the perturbations split
@@ -69,22 +84,32 @@ struct BatchContext<'a> {
     subset: Option<&'a GraspSubset>,
     /// The perturb stage's validities, when it sent one per perturbation.
     known: Option<&'a [pushgrasp_core::mechanics::part::ShapeValidity]>,
+    /// Draw perturbation `k_start + j` here instead of taking the batch's `j`-th.
+    draws: bool,
 }
 
 impl BatchContext<'_> {
     /// The results of perturbations `range` of the batch, in order.
     fn evaluate(&self, range: std::ops::Range<usize>, scratch: &mut Scratch) -> Vec<Event> {
         let batch = self.batch;
-        let offset = range.start;
-        batch.perturbations[range]
-            .iter()
-            .enumerate()
-            .map(|(j, perturbation)| {
+        range
+            .map(|j| {
+                // The time of what the worker does for `k`: its draw, when it draws.
                 let start = Instant::now();
-                let validity = self
-                    .known
-                    .and_then(|v| v.get(offset + j).copied())
-                    .unwrap_or_else(|| shape_validity(&perturbation.vertices));
+                let drawn;
+                let (perturbation, validity) = if self.draws {
+                    drawn = self
+                        .model
+                        .perturbation_with_validity(batch.k_start + j as u64);
+                    (&drawn.0, drawn.1)
+                } else {
+                    let perturbation = &batch.perturbations[j];
+                    let validity = self
+                        .known
+                        .and_then(|v| v.get(j).copied())
+                        .unwrap_or_else(|| shape_validity(&perturbation.vertices));
+                    (perturbation, validity)
+                };
                 let evaluation = match (&batch.grasps, self.subset) {
                     (Some(_), Some(subset)) => {
                         subset.evaluate_known(self.model, perturbation, validity, scratch)
@@ -171,8 +196,16 @@ impl StageMachine for WorkerStage {
                         .validity
                         .as_deref()
                         .filter(|v| v.len() == batch.perturbations.len()),
+                    draws: self.draws,
                 };
-                let n = batch.perturbations.len();
+                // Drawn here: the batch's range, never past the run's last perturbation.
+                let n = match self.draws {
+                    true => {
+                        let end = batch.k_end.min(model.params.perturbations as u64);
+                        end.saturating_sub(batch.k_start) as usize
+                    }
+                    false => batch.perturbations.len(),
+                };
                 let threads = self
                     .eval_threads
                     .min(n / MIN_PERTURBATIONS_PER_THREAD)

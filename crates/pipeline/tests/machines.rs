@@ -50,16 +50,26 @@ impl Sender {
 
 /// A perturb stage of `workers` workers, leases of 3.
 fn perturb_stage(workers: u32) -> PerturbStage {
+    perturb_stage_drawing(workers, false)
+}
+
+/// [`perturb_stage`], its workers drawing their perturbations or not.
+fn perturb_stage_drawing(workers: u32, workers_draw: bool) -> PerturbStage {
     PerturbStage::new(PerturbConfig {
         batch_size: 3,
         lease_timeout_ms: TIMEOUT_MS,
         workers,
+        workers_draw,
         ..PerturbConfig::default()
     })
 }
 
 fn perturb_with_model() -> (PerturbStage, Sender) {
-    let mut stage = perturb_stage(1);
+    with_model(perturb_stage(1))
+}
+
+/// `stage` once the model came, and a sender of work requests.
+fn with_model(mut stage: PerturbStage) -> (PerturbStage, Sender) {
     let mut contour = Sender::new(Stage::Contour);
     let out = contour.send(&mut stage, Event::ObjectModel(model_event().1));
     assert!(out.is_empty(), "nobody asked for work yet: {out:?}");
@@ -277,7 +287,27 @@ fn evaluations_on(
     threads: usize,
 ) -> Vec<EvalResult> {
     let core = model.to_model().unwrap();
-    let mut worker = WorkerStage::new(0, 1).with_eval_threads(threads);
+    let perturbations = (0..n).map(|k| core.perturbation(k)).collect();
+    let worker = WorkerStage::new(0, 1).with_eval_threads(threads);
+    results_of_one_batch(worker, model, n, perturbations, validity)
+}
+
+/// [`evaluations_on`] by a worker that draws the perturbations itself.
+fn drawn_evaluations_on(model: &ObjectModel, n: u64, threads: usize) -> Vec<EvalResult> {
+    let worker = WorkerStage::new(0, 1)
+        .drawing(true)
+        .with_eval_threads(threads);
+    results_of_one_batch(worker, model, n, Vec::new(), None)
+}
+
+/// What `worker` sends for one batch of perturbations `0..n`.
+fn results_of_one_batch(
+    mut worker: WorkerStage,
+    model: &ObjectModel,
+    n: u64,
+    perturbations: Vec<pushgrasp_core::Perturbation>,
+    validity: Option<Vec<ShapeValidity>>,
+) -> Vec<EvalResult> {
     let mut perturb = Sender::new(Stage::Perturb);
     perturb.send(&mut worker, Event::ObjectModel(model.clone()));
     let out = perturb.send(
@@ -290,7 +320,7 @@ fn evaluations_on(
             k_start: 0,
             k_end: n,
             grasps: None,
-            perturbations: (0..n).map(|k| core.perturbation(k)).collect(),
+            perturbations,
             validity,
         }),
     );
@@ -302,16 +332,17 @@ fn evaluations_on(
         .collect()
 }
 
+/// Everything but the measured evaluation time.
+fn without_timing(results: Vec<EvalResult>) -> Vec<EvalResult> {
+    results
+        .into_iter()
+        .map(|r| EvalResult { eval_ns: 0, ..r })
+        .collect()
+}
+
 #[test]
 fn a_worker_on_several_threads_sends_the_results_of_one_thread() {
     let (_, model) = model_event();
-    // Everything but the measured evaluation time.
-    let without_timing = |results: Vec<EvalResult>| -> Vec<EvalResult> {
-        results
-            .into_iter()
-            .map(|r| EvalResult { eval_ns: 0, ..r })
-            .collect()
-    };
     for n in [1, 3, 7, 8, 9, 25] {
         let one = without_timing(evaluations_on(&model, n, None, 1));
         assert_eq!(
@@ -626,6 +657,7 @@ fn batches_carry_validity_from_protocol_2_on() {
             lease_timeout_ms: TIMEOUT_MS,
             workers: 1,
             protocol,
+            workers_draw: false,
         });
         Sender::new(Stage::Contour).send(&mut stage, Event::ObjectModel(model_event().1));
         let out = Sender::new(Stage::Worker).send(&mut stage, request_work(0, vec![]));
@@ -633,6 +665,35 @@ fn batches_carry_validity_from_protocol_2_on() {
         assert_eq!(batch.validity.is_some(), expected, "protocol {protocol}");
         if let Some(validity) = &batch.validity {
             assert_eq!(validity.len(), batch.perturbations.len());
+        }
+    }
+}
+
+/// A run whose workers draw: its batches carry only their range (and subset), and the
+/// perturb stage draws nothing ahead.
+#[test]
+fn batches_of_a_run_whose_workers_draw_carry_no_perturbations() {
+    let (mut stage, mut worker) = with_model(perturb_stage_drawing(1, true));
+    assert!(!stage.prepare(), "nothing is drawn ahead");
+    let out = worker.send(&mut stage, request_work(0, vec![]));
+    let batch = batch(&out);
+    assert_eq!((batch.k_start, batch.k_end), (0, 3));
+    assert!(batch.perturbations.is_empty(), "{batch:?}");
+    assert_eq!(batch.validity, None);
+}
+
+/// A worker that draws its batch's perturbations sends what a worker given them sends.
+#[test]
+fn a_drawing_worker_sends_the_results_of_a_worker_given_the_perturbations() {
+    let (_, model) = model_event();
+    for n in [1, 9, 12] {
+        let given = without_timing(evaluations_on(&model, n, None, 1));
+        for threads in [1, 2] {
+            assert_eq!(
+                without_timing(drawn_evaluations_on(&model, n, threads)),
+                given,
+                "{n} perturbations on {threads} threads"
+            );
         }
     }
 }

@@ -56,6 +56,7 @@ pub fn config(
             progress_every: 0,
             leases_per_worker: 1,
             protocol: RunInfo::CURRENT_PROTOCOL,
+            workers_draw: true,
         },
         workers,
         record_dir: record.map(|p| p.to_path_buf()),
