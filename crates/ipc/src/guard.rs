@@ -203,7 +203,8 @@ pub(crate) fn create_private_global_segment(iox: &iceoryx2::config::Config) -> R
 
 /// Proof that this process is the only live run of a run id (for this user): an exclusive
 /// lock on `<root>/runs/<sha1 of the id>.lock`, held until dropped. The lock goes with the
-/// process, so a killed run frees its id at once.
+/// process, so a killed run frees its id at once; the file it leaves is removed by the
+/// next `acquire` of any id.
 ///
 /// ```no_run
 /// let _live = pushgrasp_ipc::RunLock::acquire("20261215T120000Z-ab12")?;
@@ -242,6 +243,10 @@ impl RunLock {
             let path = path.to_path_buf();
             move |source| IpcError::Io { op, path, source }
         };
+        // Another process's `acquire` may hold a stale file's lock for the moment it takes
+        // to remove it (`remove_stale_locks`): a lock found taken is looked at again before
+        // the id is called live.
+        let mut looks = 0;
         loop {
             let mut file = OpenOptions::new()
                 .read(true)
@@ -253,6 +258,11 @@ impl RunLock {
                 .map_err(io("open the run lock", &path))?;
             match file.try_lock() {
                 Ok(()) => {}
+                Err(std::fs::TryLockError::WouldBlock) if looks < 3 => {
+                    looks += 1;
+                    std::thread::sleep(std::time::Duration::from_millis(5));
+                    continue;
+                }
                 Err(std::fs::TryLockError::WouldBlock) => {
                     let mut holder = String::new();
                     let _ = file.read_to_string(&mut holder);
@@ -281,6 +291,7 @@ impl RunLock {
             file.rewind().map_err(io("write", &path))?;
             writeln!(file, "pid {}", std::process::id()).map_err(io("write", &path))?;
             writeln!(file, "{run_id}").map_err(io("write", &path))?;
+            remove_stale_locks(&dir, &path);
             return Ok(RunLock { file, path });
         }
     }
@@ -288,6 +299,43 @@ impl RunLock {
     /// The lock file.
     pub fn path(&self) -> &Path {
         &self.path
+    }
+}
+
+/// At most this many other lock files are looked at per [`RunLock::acquire_in`].
+const STALE_LOCKS_PER_ACQUIRE: usize = 64;
+
+/// Removes lock files in `dir` that no process holds: a run killed with SIGKILL could not
+/// remove its own, and a host that runs `plan` for months would collect them. Best effort:
+/// a file that cannot be opened or locked is left alone. Removing the name while holding
+/// the lock is what [`RunLock`]'s drop does, and `acquire_in` starts over when the file it
+/// locked lost its name meanwhile.
+fn remove_stale_locks(dir: &Path, own: &Path) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten().take(STALE_LOCKS_PER_ACQUIRE) {
+        let path = entry.path();
+        if path == own || path.extension() != Some(OsStr::new("lock")) {
+            continue;
+        }
+        let Ok(file) = OpenOptions::new()
+            .read(true)
+            .custom_flags(nix::fcntl::OFlag::O_NOFOLLOW.bits())
+            .open(&path)
+        else {
+            continue;
+        };
+        if file.try_lock().is_ok() {
+            let same = match (file.metadata(), std::fs::symlink_metadata(&path)) {
+                (Ok(h), Ok(n)) => h.ino() == n.ino() && h.dev() == n.dev(),
+                _ => false,
+            };
+            if same {
+                let _ = std::fs::remove_file(&path);
+            }
+            let _ = file.unlock();
+        }
     }
 }
 
@@ -307,6 +355,25 @@ mod tests {
 
     fn private_tmp(name: &str) -> PathBuf {
         std::env::temp_dir().join(format!("pg-guard-{name}-{}", std::process::id()))
+    }
+
+    #[test]
+    fn a_lock_file_nobody_holds_is_removed_by_the_next_acquire_and_a_held_one_is_kept() {
+        let root = private_tmp("stale");
+        let held = RunLock::acquire_in(&root, "Held-1").unwrap();
+        // What a run killed with SIGKILL leaves: its file, with no lock on it.
+        let stale = root.join("runs").join("0123456789abcdef.lock");
+        std::fs::write(&stale, "pid 999999\nKilled-1\n").unwrap();
+        let other = root.join("runs").join("notes.txt");
+        std::fs::write(&other, "not a lock").unwrap();
+        let next = RunLock::acquire_in(&root, "Next-1").unwrap();
+        assert!(!stale.exists(), "the stale lock file is still there");
+        assert!(held.path().exists(), "a held lock's file was removed");
+        assert!(other.exists(), "a file that is no lock was removed");
+        let err = RunLock::acquire_in(&root, "Held-1").unwrap_err();
+        assert!(matches!(err, IpcError::RunLive { .. }), "{err}");
+        drop((held, next));
+        let _ = std::fs::remove_dir_all(&root);
     }
 
     #[test]
