@@ -282,10 +282,8 @@ impl RunLock {
             }
             // The previous holder may have removed the file between our open and our lock:
             // then we hold a lock on a file nobody else can find. Start over.
-            let (held, named) = (file.metadata(), std::fs::metadata(&path));
-            match (held, named) {
-                (Ok(h), Ok(n)) if h.ino() == n.ino() && h.dev() == n.dev() => {}
-                _ => continue,
+            if !still_named(&file, &path) {
+                continue;
             }
             file.set_len(0).map_err(io("write", &path))?;
             file.rewind().map_err(io("write", &path))?;
@@ -327,15 +325,19 @@ fn remove_stale_locks(dir: &Path, own: &Path) {
             continue;
         };
         if file.try_lock().is_ok() {
-            let same = match (file.metadata(), std::fs::symlink_metadata(&path)) {
-                (Ok(h), Ok(n)) => h.ino() == n.ino() && h.dev() == n.dev(),
-                _ => false,
-            };
-            if same {
+            if still_named(&file, &path) {
                 let _ = std::fs::remove_file(&path);
             }
             let _ = file.unlock();
         }
+    }
+}
+
+/// Whether `path` still names the open `file` (and not a newer file, or nothing).
+fn still_named(file: &File, path: &Path) -> bool {
+    match (file.metadata(), std::fs::metadata(path)) {
+        (Ok(held), Ok(named)) => held.ino() == named.ino() && held.dev() == named.dev(),
+        _ => false,
     }
 }
 

@@ -111,8 +111,8 @@ impl Outbox {
 /// ```
 pub fn idempotency_key(event: &Event, sequence: u64) -> String {
     // Every message of a run gets one (a worker's every result), so the
-    // numbers are written by hand: `format!` cost more than the rest of
-    // stamping the header.
+    // numbers are written with `itoa` into one allocation: `format!` cost
+    // more than the rest of stamping the header.
     match event {
         Event::ObjectModel(m) => ["model=", &m.model_id].concat(),
         Event::PerturbationBatch(b) => {

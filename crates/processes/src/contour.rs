@@ -85,7 +85,7 @@ fn one_run(
             Err(e) => return Err(e.into()),
         };
         if let Machine::Contour(stage) = host.machine() {
-            memo.clone_from(&stage.memo().cloned());
+            *memo = stage.memo().cloned();
         }
         for out in out {
             if routing::route(&out.event).channel == Channel::Model {
