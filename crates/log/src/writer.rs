@@ -2,7 +2,7 @@
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::{File, OpenOptions};
-use std::io::{BufWriter, Seek, SeekFrom, Write};
+use std::io::{Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -120,11 +120,17 @@ pub(crate) fn mcap_options(
         Compression::Lz4 => Some(mcap::Compression::Lz4),
         Compression::None => None,
     };
-    mcap::WriteOptions::new()
+    // `WriteOptions::new()` counts the physical CPUs for its default zstd worker count,
+    // reading and parsing /proc/cpuinfo: about 30 us of system time and 60 k
+    // instructions for every file, six times a run. So it is asked once per process.
+    static BASE: std::sync::OnceLock<mcap::WriteOptions> = std::sync::OnceLock::new();
+    BASE.get_or_init(mcap::WriteOptions::new)
+        .clone()
         // Chunks are built in one buffer reused from chunk to chunk and written
         // whole, instead of being written as they grow and then patched (a seek
         // back to the chunk header and forward again, each a flush and a system
-        // call). The bytes of the file are the same.
+        // call through a `BufWriter`). The bytes of the file are the same.
+        // `LogWriter` turns this off: its `FileSink` seeks in memory.
         .disable_seeking(true)
         .compression(compression)
         // The default is one zstd worker per physical CPU: on our 2-core machines that halves
@@ -136,52 +142,138 @@ pub(crate) fn mcap_options(
         .profile(profile)
 }
 
-/// A buffered file that knows its own position. The mcap writer asks for the
-/// position of nearly every record it indexes; through a plain
-/// `BufWriter<File>` each question flushed the buffer and was an `lseek`
-/// system call (a recorded in-process run made about 330 of them, and 220
-/// writes, for well under 4 MB).
+/// A file written through one in-memory buffer that the mcap writer can seek
+/// in. mcap writes each chunk after a placeholder header and then seeks back
+/// to patch it; inside the buffer that is a cursor move, not a system call.
+/// Before, mcap built each chunk in a buffer of its own (`disable_seeking`),
+/// grown by doubling from empty in every file and then copied into a
+/// `BufWriter`: the growth was a third of the page faults a recorded run
+/// added. The buffer comes from [`BUFFER_POOL`], so a process that writes
+/// many runs (the bench, the station) reuses its pages.
+///
+/// Bytes reach the file on [`flush`](Write::flush) (mcap flushes after every
+/// chunk it closes on our flush) or when the buffer passes `limit`; a patch of
+/// bytes already in the file is written in place (`pwrite`).
 struct FileSink {
-    file: BufWriter<File>,
-    position: u64,
+    file: File,
+    /// Bytes from file offset `flushed` on, not yet in the file.
+    buffer: Vec<u8>,
+    flushed: u64,
+    /// The position the next write goes to (at most the end of the data).
+    cursor: u64,
+    limit: usize,
 }
 
+/// Buffers of finished [`FileSink`]s, at most [`POOLED_BUFFERS`] of them.
+static BUFFER_POOL: std::sync::Mutex<Vec<Vec<u8>>> = std::sync::Mutex::new(Vec::new());
+/// Enough for the stage logs of a few runs at once; each buffer is about one chunk.
+const POOLED_BUFFERS: usize = 16;
+
 impl FileSink {
-    /// A sink writing at `file`'s current position, buffering `capacity` bytes.
-    fn new(mut file: File, capacity: usize) -> std::io::Result<FileSink> {
-        let position = file.stream_position()?;
+    /// A sink writing at `file`'s current position; `chunk_size` sizes the buffer.
+    fn new(mut file: File, chunk_size: u64) -> std::io::Result<FileSink> {
+        let flushed = file.stream_position()?;
+        // A chunk closes once it passes `chunk_size`, so its last message may take it past.
+        // Reserved up front only up to 16 MiB: a larger chunk size grows the buffer as usual.
+        let chunk_size = chunk_size.min(16 << 20) as usize;
+        let capacity = (chunk_size + chunk_size / 4).max(64 * 1024);
+        let mut buffer = BUFFER_POOL
+            .lock()
+            .ok()
+            .and_then(|mut pool| pool.pop())
+            .unwrap_or_default();
+        buffer.clear();
+        buffer.reserve(capacity);
         Ok(FileSink {
-            file: BufWriter::with_capacity(capacity, file),
-            position,
+            file,
+            buffer,
+            flushed,
+            cursor: flushed,
+            limit: capacity.saturating_mul(4),
         })
     }
 
+    fn end(&self) -> u64 {
+        self.flushed + self.buffer.len() as u64
+    }
+
+    /// Writes the buffer to the file (the file's own position is always `flushed`).
+    fn write_buffer(&mut self) -> std::io::Result<()> {
+        if !self.buffer.is_empty() {
+            self.file.write_all(&self.buffer)?;
+            self.flushed += self.buffer.len() as u64;
+            self.buffer.clear();
+        }
+        Ok(())
+    }
+
     /// Flushes the buffer and returns the file.
-    fn into_file(self) -> std::io::Result<File> {
-        self.file.into_inner().map_err(|e| e.into_error())
+    fn into_file(mut self) -> std::io::Result<File> {
+        self.write_buffer()?;
+        let buffer = std::mem::take(&mut self.buffer);
+        if let Ok(mut pool) = BUFFER_POOL.lock()
+            && pool.len() < POOLED_BUFFERS
+        {
+            pool.push(buffer);
+        }
+        Ok(self.file)
     }
 }
 
 impl Write for FileSink {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        let written = self.file.write(buf)?;
-        self.position += written as u64;
-        Ok(written)
+        let end = self.end();
+        if self.cursor == end {
+            if self.buffer.len() >= self.limit {
+                self.write_buffer()?;
+            }
+            self.buffer.extend_from_slice(buf);
+        } else if self.cursor >= self.flushed {
+            // A patch inside the buffer, possibly running past its end.
+            let at = (self.cursor - self.flushed) as usize;
+            let inside = buf.len().min(self.buffer.len() - at);
+            self.buffer[at..at + inside].copy_from_slice(&buf[..inside]);
+            self.buffer.extend_from_slice(&buf[inside..]);
+        } else {
+            // A patch of bytes already in the file: written in place, without moving the
+            // file's position. At most up to the buffer's start, so the buffer stays ahead.
+            use std::os::unix::fs::FileExt;
+            let n = buf.len().min((self.flushed - self.cursor) as usize);
+            self.file.write_all_at(&buf[..n], self.cursor)?;
+            self.cursor += n as u64;
+            return Ok(n);
+        }
+        self.cursor += buf.len() as u64;
+        Ok(buf.len())
     }
 
     fn flush(&mut self) -> std::io::Result<()> {
-        self.file.flush()
+        self.write_buffer()
     }
 }
 
 impl Seek for FileSink {
     fn seek(&mut self, to: SeekFrom) -> std::io::Result<u64> {
-        self.position = self.file.seek(to)?;
-        Ok(self.position)
+        let target = match to {
+            SeekFrom::Start(at) => Some(at),
+            SeekFrom::End(delta) => self.end().checked_add_signed(delta),
+            SeekFrom::Current(delta) => self.cursor.checked_add_signed(delta),
+        };
+        match target {
+            // Writing past the end would leave a gap; mcap never asks for that.
+            Some(at) if at <= self.end() => {
+                self.cursor = at;
+                Ok(at)
+            }
+            _ => Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                "seek outside the written part of a log file",
+            )),
+        }
     }
 
     fn stream_position(&mut self) -> std::io::Result<u64> {
-        Ok(self.position)
+        Ok(self.cursor)
     }
 }
 
@@ -345,7 +437,9 @@ impl LogWriter {
             library,
             options.profile.clone(),
         )
-        .create(FileSink::new(file, 128 * 1024).map_err(io_err(&path))?)?;
+        // Chunks are written in place and patched inside the sink's buffer (see `FileSink`).
+        .disable_seeking(false)
+        .create(FileSink::new(file, options.chunk_size).map_err(io_err(&path))?)?;
         // Metadata closes the open chunk, so it goes first: before any schema or channel.
         inner.write_metadata(&Metadata {
             name: RUN_INFO.to_owned(),
@@ -609,5 +703,81 @@ impl std::hash::Hasher for CrcHasher {
 
     fn finish(&self) -> u64 {
         u64::from(self.0.clone().finalize())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::FileSink;
+    use proptest::prelude::*;
+    use std::io::{Cursor, Seek, SeekFrom, Write};
+
+    #[derive(Debug, Clone)]
+    enum Op {
+        Write(Vec<u8>),
+        SeekBack(usize),
+        SeekEnd,
+        Flush,
+    }
+
+    fn op() -> impl Strategy<Value = Op> {
+        prop_oneof![
+            4 => proptest::collection::vec(any::<u8>(), 0..40_000).prop_map(Op::Write),
+            2 => (0usize..50_000).prop_map(Op::SeekBack),
+            1 => Just(Op::SeekEnd),
+            1 => Just(Op::Flush),
+        ]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+        /// Whatever mcap asks of it (appends, patches inside and before the buffer, seeks
+        /// back and to the end, flushes), the sink leaves the file an in-memory cursor holds.
+        #[test]
+        fn the_sink_writes_what_a_cursor_holds(
+            prefix in proptest::collection::vec(any::<u8>(), 0..100),
+            ops in proptest::collection::vec(op(), 0..40),
+        ) {
+            let dir = tempfile::tempdir().unwrap();
+            let path = dir.path().join("sink.bin");
+            let mut file = std::fs::File::create(&path).unwrap();
+            file.write_all(&prefix).unwrap();
+            // A small chunk size, so the buffer's limit is passed and patches reach the file.
+            let mut sink = FileSink::new(file, 16 * 1024).unwrap();
+            let mut model = Cursor::new(prefix.clone());
+            model.seek(SeekFrom::End(0)).unwrap();
+            for op in ops {
+                match op {
+                    Op::Write(bytes) => {
+                        sink.write_all(&bytes).unwrap();
+                        model.write_all(&bytes).unwrap();
+                    }
+                    Op::SeekBack(back) => {
+                        let at = model.position().saturating_sub(back as u64);
+                        prop_assert_eq!(sink.seek(SeekFrom::Start(at)).unwrap(), at);
+                        model.seek(SeekFrom::Start(at)).unwrap();
+                    }
+                    Op::SeekEnd => {
+                        let end = model.seek(SeekFrom::End(0)).unwrap();
+                        prop_assert_eq!(sink.seek(SeekFrom::End(0)).unwrap(), end);
+                    }
+                    Op::Flush => sink.flush().unwrap(),
+                }
+                prop_assert_eq!(sink.stream_position().unwrap(), model.position());
+            }
+            drop(sink.into_file().unwrap());
+            prop_assert_eq!(std::fs::read(&path).unwrap(), model.into_inner());
+        }
+    }
+
+    #[test]
+    fn a_seek_past_the_end_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = std::fs::File::create(dir.path().join("sink.bin")).unwrap();
+        let mut sink = FileSink::new(file, 1024).unwrap();
+        sink.write_all(b"abc").unwrap();
+        assert!(sink.seek(SeekFrom::Start(4)).is_err());
+        assert!(sink.seek(SeekFrom::Current(-4)).is_err());
+        assert_eq!(sink.seek(SeekFrom::End(-1)).unwrap(), 2);
     }
 }
