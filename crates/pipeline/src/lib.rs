@@ -40,7 +40,7 @@ pub use contour::{ContourStage, ModelMemo};
 pub use host::{HostError, Outgoing, StageHost};
 pub use machine::{Outbox, StageError, StageMachine, idempotency_key};
 pub use perturb::{PerturbConfig, PerturbStage};
-pub use record::{Direction, Recorder, run_info_map, stream_name};
+pub use record::{Direction, Recorder, run_info_map, stream_name, strip_annotations};
 pub use runner::{RunConfig, RunError, RunOutput, log_scene, run_in_process};
 pub use stages::{DRIVER_INSTANCE, DriverInputs, Machine, PlanSink, TICK};
 pub use worker::WorkerStage;

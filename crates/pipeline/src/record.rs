@@ -1,7 +1,7 @@
 //! Recording: one MCAP file per stage, logging every message it receives and sends.
 //!
 //! Channels are `/<stage>/in/<event>` and `/<stage>/out/<event>` (CBOR, with
-//! the event's JSON Schema from `schemas/`, without its indentation), plus
+//! the event's JSON Schema from `schemas/`, without its prose and indentation), plus
 //! `/<stage>/rejected` (JSON) for bytes that did not decode. The file's
 //! `run_info` metadata record holds the run's identity and every parameter.
 
@@ -63,49 +63,61 @@ const REJECTED_SCHEMA: &[u8] = br#"{
 }
 "#;
 
-/// An embedded schema as the logs hold it: [`compact_json`] of the committed
-/// file, made once per process. The files are indented for reading; without
-/// the indentation they are about half the bytes, and every stage log
-/// registers several (about 500 KB a run at first), which the MCAP writer
-/// hashes twice, copies and repeats in the file's summary.
+/// An embedded schema as the logs hold it: the committed file without its
+/// annotations ([`ANNOTATIONS`]) and without indentation, made once per
+/// process. Every stage log registers several schemas, which the MCAP writer
+/// hashes twice, copies and repeats in the file's summary: the committed
+/// files would be about 500 KB a run, compacted about 225 KB, without their
+/// prose about 115 KB. What validates a message is all kept; the prose is in
+/// `schemas/`, which each channel's `schema_path` names.
 fn logged_schema(committed: &'static str) -> Arc<str> {
-    static COMPACT: OnceLock<Mutex<HashMap<usize, Arc<str>>>> = OnceLock::new();
+    static LOGGED: OnceLock<Mutex<HashMap<usize, Arc<str>>>> = OnceLock::new();
     // A `&'static str` is never freed, so its address names its content.
     let key = committed.as_ptr() as usize;
-    let cache = COMPACT.get_or_init(Default::default);
+    let cache = LOGGED.get_or_init(Default::default);
     if let Some(text) = cache.lock().ok().and_then(|map| map.get(&key).cloned()) {
         return text;
     }
-    let text: Arc<str> = compact_json(committed).into();
+    let text: Arc<str> = match serde_json::from_str::<serde_json::Value>(committed) {
+        Ok(mut schema) => {
+            strip_annotations(&mut schema);
+            schema.to_string().into()
+        }
+        // Not JSON: the log writer refuses it with its own error.
+        Err(_) => committed.into(),
+    };
     if let Ok(mut map) = cache.lock() {
         map.insert(key, text.clone());
     }
     text
 }
 
-/// `json` without the whitespace between its tokens (the same JSON document).
-/// Byte by byte: whitespace, quotes and backslashes are ASCII, and no byte of a
-/// multi-byte UTF-8 character is.
-pub fn compact_json(json: &str) -> String {
-    let mut out = Vec::with_capacity(json.len());
-    let (mut in_string, mut escaped) = (false, false);
-    for &b in json.as_bytes() {
-        if in_string {
-            out.push(b);
-            if escaped {
-                escaped = false;
-            } else if b == b'\\' {
-                escaped = true;
-            } else if b == b'"' {
-                in_string = false;
+/// JSON Schema keywords that only document (annotations: no effect on which
+/// instances validate).
+pub const ANNOTATIONS: &[&str] = &["description", "title", "$comment", "examples"];
+
+/// Removes the [`ANNOTATIONS`] from `schema` and every schema inside it. The
+/// keys of `properties`, `patternProperties`, `$defs` and `definitions` are
+/// names, not keywords: a property called `description` stays.
+pub fn strip_annotations(schema: &mut serde_json::Value) {
+    const NAMED: &[&str] = &["properties", "patternProperties", "$defs", "definitions"];
+    match schema {
+        serde_json::Value::Object(map) => {
+            map.retain(|key, _| !ANNOTATIONS.contains(&key.as_str()));
+            for (key, value) in map.iter_mut() {
+                match value {
+                    serde_json::Value::Object(named) if NAMED.contains(&key.as_str()) => {
+                        named.values_mut().for_each(strip_annotations);
+                    }
+                    // `enum` and `const` hold instances, which are not schemas.
+                    _ if key == "enum" || key == "const" => {}
+                    _ => strip_annotations(value),
+                }
             }
-        } else if !matches!(b, b' ' | b'\t' | b'\n' | b'\r') {
-            in_string = b == b'"';
-            out.push(b);
         }
+        serde_json::Value::Array(items) => items.iter_mut().for_each(strip_annotations),
+        _ => {}
     }
-    // Only ASCII bytes outside strings were dropped, so this is UTF-8.
-    String::from_utf8(out).unwrap_or_else(|_| json.to_owned())
 }
 
 /// The `run_info` metadata map of a run.
@@ -141,7 +153,12 @@ pub fn run_info_map(
 pub struct Recorder {
     writer: LogWriter,
     schemas: BTreeMap<String, SchemaId>,
-    channels: BTreeMap<(Direction, String), ChannelId>,
+    /// Registered channels: (direction, message schema, record schema). A handful per
+    /// stage, looked up for every message, so a list (a `format!`ted map key cost more
+    /// than the lookup).
+    channels: Vec<(Direction, String, String, ChannelId)>,
+    /// Registered JSON channels by stream.
+    json_channels: Vec<(String, ChannelId)>,
     rejected: Option<ChannelId>,
     /// The stage and the run's protocol, which say what this log holds by reference
     /// ([`received_by_reference`]).
@@ -182,7 +199,8 @@ impl Recorder {
         Ok(Recorder {
             writer,
             schemas: BTreeMap::new(),
-            channels: BTreeMap::new(),
+            channels: Vec::new(),
+            json_channels: Vec::new(),
             rejected: None,
             stage,
             protocol: info.protocol,
@@ -233,8 +251,11 @@ impl Recorder {
         schema: &str,
         record: &str,
     ) -> Result<ChannelId, pushgrasp_log::Error> {
-        let key = (direction, format!("{schema}:{record}"));
-        if let Some(&c) = self.channels.get(&key) {
+        let known = self
+            .channels
+            .iter()
+            .find(|(d, s, r, _)| *d == direction && s == schema && r == record);
+        if let Some(&(.., c)) = known {
             return Ok(c);
         }
         let schema_id = match self.schemas.get(record) {
@@ -257,7 +278,8 @@ impl Recorder {
         let c = self
             .writer
             .add_channel(&stream, schema_id, MessageEncoding::Cbor, &metadata)?;
-        self.channels.insert(key, c);
+        self.channels
+            .push((direction, schema.to_string(), record.to_string(), c));
         Ok(c)
     }
 
@@ -293,9 +315,9 @@ impl Recorder {
         schema: &'static str,
         json: &[u8],
     ) -> Result<(), pushgrasp_log::Error> {
-        let key = (Direction::Out, format!("json:{stream}"));
-        let channel = match self.channels.get(&key) {
-            Some(&c) => c,
+        let known = self.json_channels.iter().find(|(s, _)| s == stream);
+        let channel = match known {
+            Some(&(_, c)) => c,
             None => {
                 let id = self
                     .writer
@@ -303,7 +325,7 @@ impl Recorder {
                 let c =
                     self.writer
                         .add_channel(stream, id, MessageEncoding::Json, &BTreeMap::new())?;
-                self.channels.insert(key, c);
+                self.json_channels.push((stream.to_string(), c));
                 c
             }
         };
@@ -332,7 +354,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_logged_schema_is_the_committed_json_without_its_whitespace() {
+    fn a_logged_schema_is_the_committed_one_without_prose_or_whitespace() {
         let mut names: Vec<&str> = crate::routing::TABLE
             .iter()
             .map(|(name, _)| *name)
@@ -343,16 +365,40 @@ mod tests {
         for name in names {
             let committed = embedded_schema(name).unwrap_or_default();
             let logged = logged_schema(committed);
-            let parsed = |text: &str| serde_json::from_str::<serde_json::Value>(text).ok();
-            assert!(parsed(committed).is_some(), "{name}");
-            assert_eq!(parsed(&logged), parsed(committed), "{name}");
-            assert!(logged.len() * 10 < committed.len() * 7, "{name}");
+            let mut expected: serde_json::Value = serde_json::from_str(committed).unwrap();
+            strip_annotations(&mut expected);
+            let parsed: serde_json::Value = serde_json::from_str(&logged).unwrap();
+            assert_eq!(parsed, expected, "{name}");
+            assert!(logged.len() * 2 < committed.len(), "{name}");
             assert!(!logged.contains('\n'), "{name}");
+            assert!(!logged.contains("\"description\""), "{name}");
         }
-        let tricky = "{ \"a b\" : [1, \"x\\\" \\\\\", {\"c\":\"\\t \"}] }";
+    }
+
+    #[test]
+    fn annotations_go_and_properties_named_like_them_stay() {
+        let mut schema = serde_json::json!({
+            "title": "T", "description": "d", "$comment": "c",
+            "type": "object",
+            "properties": {
+                "description": { "type": "string", "description": "a field called description" },
+                "title": { "enum": [{ "description": "an instance, not a schema" }] }
+            },
+            "$defs": { "examples": { "type": "integer", "examples": [1, 2] } },
+            "items": [{ "description": "x", "minimum": 0 }]
+        });
+        strip_annotations(&mut schema);
         assert_eq!(
-            compact_json(tricky),
-            "{\"a b\":[1,\"x\\\" \\\\\",{\"c\":\"\\t \"}]}"
+            schema,
+            serde_json::json!({
+                "type": "object",
+                "properties": {
+                    "description": { "type": "string" },
+                    "title": { "enum": [{ "description": "an instance, not a schema" }] }
+                },
+                "$defs": { "examples": { "type": "integer" } },
+                "items": [{ "minimum": 0 }]
+            })
         );
     }
 }

@@ -68,7 +68,7 @@ fn a_recorded_run_verifies_and_every_message_matches_its_schema() {
     assert!(report.missing.is_empty(), "{:?}", report.missing);
 
     // Every message validates against the schema stored in its own file, which is the committed
-    // one without its indentation.
+    // one without its annotations and indentation.
     let mut validated = 0;
     for entry in std::fs::read_dir(&run).unwrap() {
         let file = pushgrasp_log::read(entry.unwrap().path()).unwrap();
@@ -81,10 +81,9 @@ fn a_recorded_run_verifies_and_every_message_matches_its_schema() {
             let schema_record = file.schema(channel.schema_id).unwrap();
             let committed = pushgrasp_events::embedded_schema(&schema_record.name).unwrap();
             let schema: serde_json::Value = serde_json::from_slice(&schema_record.data).unwrap();
-            assert_eq!(
-                schema,
-                serde_json::from_str::<serde_json::Value>(committed).unwrap()
-            );
+            let mut expected: serde_json::Value = serde_json::from_str(committed).unwrap();
+            pushgrasp_pipeline::strip_annotations(&mut expected);
+            assert_eq!(schema, expected);
             assert!(!schema_record.data.contains(&b'\n'));
             let value = pushgrasp_log::cbor_bytes_to_json(&m.data).unwrap();
             let validator = jsonschema::validator_for(&schema).unwrap();
