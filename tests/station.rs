@@ -851,7 +851,10 @@ fn a_worker_killed_during_a_request_is_restarted_and_the_answer_is_unchanged() {
     );
     assert!(status_of(&station.name)["restarts"].as_u64().unwrap() >= 1);
     assert!(metric(station.url(), "pushgrasp_station_restarts") >= 1.0);
-    assert_ne!(stage_pid(&station.name, "worker-0"), victim);
+    // The answer goes out before the pipeline settles and the status takes the new pids.
+    wait_for("the restarted worker in the status", || {
+        stage_pid(&station.name, "worker-0") != victim
+    });
     assert_eq!(station.terminate(), 143);
 }
 
@@ -866,7 +869,10 @@ fn perturb_killed_between_requests_the_next_request_is_served_identically() {
     let victim = stage_pid(&station.name, "perturb");
     sigkill(victim);
     assert_eq!(comparable(&ask()), comparable(&plan));
-    assert_ne!(stage_pid(&station.name, "perturb"), victim);
+    // As above: the status takes the new pid once the pipeline has settled.
+    wait_for("the restarted perturb stage in the status", || {
+        stage_pid(&station.name, "perturb") != victim
+    });
     assert!(status_of(&station.name)["restarts"].as_u64().unwrap() >= 1);
     assert_eq!(station.terminate(), 143);
 }
