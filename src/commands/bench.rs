@@ -205,6 +205,10 @@ pub fn run(args: &BenchArgs) -> Result<()> {
                 None => None,
             };
             let (wall, cpu): (Vec<f64>, Vec<f64>) = with_threads(threads, || {
+                // One unmeasured run first: the pool's threads are new, with empty
+                // scratch space and cold caches, and on this VM a core that sat idle
+                // during the 1-thread runs takes a while to run at full speed again.
+                std::hint::black_box(pushgrasp_core::plan(&model));
                 (0..args.repeats.max(1))
                     .map(|_| {
                         let cpu0 = process_cpu_s();
