@@ -195,19 +195,31 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     } else {
         args.shapes.clone()
     };
+    // One pool per thread count for the whole bench, as a planning service keeps
+    // its threads: a new pool for every part measured thread start-up and empty
+    // scratch space along with the planner.
+    let pools = args
+        .threads
+        .iter()
+        .map(|&threads| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .context("starting the worker thread pool")
+        })
+        .collect::<Result<Vec<_>>>()?;
     let mut measurements = Vec::new();
     for name in &names {
         let shape = crate::args::load_builtin(name)?;
         let model = build_model(&shape, args.planner.params())?;
-        for &threads in &args.threads {
+        for (&threads, pool) in args.threads.iter().zip(&pools) {
             let baseline = match &args.baseline {
                 Some(exe) => Some(baseline_rate(exe, name, threads, args)?),
                 None => None,
             };
-            let (wall, cpu): (Vec<f64>, Vec<f64>) = with_threads(threads, || {
-                // One unmeasured run first: the pool's threads are new, with empty
-                // scratch space and cold caches, and on this VM a core that sat idle
-                // during the 1-thread runs takes a while to run at full speed again.
+            let (wall, cpu): (Vec<f64>, Vec<f64>) = pool.install(|| {
+                // One unmeasured run first: on this VM a core that sat idle during
+                // the other thread count's runs takes a while to run at full speed.
                 std::hint::black_box(pushgrasp_core::plan(&model));
                 (0..args.repeats.max(1))
                     .map(|_| {
@@ -217,7 +229,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
                         (start.elapsed().as_secs_f64(), process_cpu_s() - cpu0)
                     })
                     .unzip()
-            })?;
+            });
             let (median_s, median_cpu_s) = (median(wall), median(cpu));
             let evaluations = (model.candidates.len() * model.params.perturbations) as f64;
             let m = Measurement {
