@@ -147,15 +147,17 @@ pub(crate) fn mcap_options(
 /// to patch it; inside the buffer that is a cursor move, not a system call.
 /// Before, mcap built each chunk in a buffer of its own (`disable_seeking`),
 /// grown by doubling from empty in every file and then copied into a
-/// `BufWriter`: the growth was a third of the page faults a recorded run
-/// added. The buffer comes from [`BUFFER_POOL`], so a process that writes
+/// `BufWriter`: that growth was about a fifth of a recorded run's page
+/// faults. The buffer comes from [`BUFFER_POOL`], so a process that writes
 /// many runs (the bench, the station) reuses its pages.
 ///
 /// Bytes reach the file on [`flush`](Write::flush) (mcap flushes after every
-/// chunk it closes on our flush) or when the buffer passes `limit`; a patch of
-/// bytes already in the file is written in place (`pwrite`).
+/// chunk it closes on our flush), when the buffer passes `limit`, and when the
+/// sink is dropped (as a `BufWriter` does); a patch of bytes already in the
+/// file is written in place (`pwrite`).
 struct FileSink {
-    file: File,
+    /// `None` only once [`into_file`](Self::into_file) has taken it.
+    file: Option<File>,
     /// Bytes from file offset `flushed` on, not yet in the file.
     buffer: Vec<u8>,
     flushed: u64,
@@ -185,7 +187,7 @@ impl FileSink {
         buffer.clear();
         buffer.reserve(capacity);
         Ok(FileSink {
-            file,
+            file: Some(file),
             buffer,
             flushed,
             cursor: flushed,
@@ -197,10 +199,17 @@ impl FileSink {
         self.flushed + self.buffer.len() as u64
     }
 
+    fn file(&mut self) -> std::io::Result<&mut File> {
+        self.file.as_mut().ok_or_else(closed)
+    }
+
     /// Writes the buffer to the file (the file's own position is always `flushed`).
     fn write_buffer(&mut self) -> std::io::Result<()> {
         if !self.buffer.is_empty() {
-            self.file.write_all(&self.buffer)?;
+            let buffer = std::mem::take(&mut self.buffer);
+            let written = self.file().and_then(|file| file.write_all(&buffer));
+            self.buffer = buffer;
+            written?;
             self.flushed += self.buffer.len() as u64;
             self.buffer.clear();
         }
@@ -210,13 +219,27 @@ impl FileSink {
     /// Flushes the buffer and returns the file.
     fn into_file(mut self) -> std::io::Result<File> {
         self.write_buffer()?;
+        self.file.take().ok_or_else(closed)
+    }
+}
+
+fn closed() -> std::io::Error {
+    std::io::Error::new(std::io::ErrorKind::NotConnected, "the log file is closed")
+}
+
+impl Drop for FileSink {
+    fn drop(&mut self) {
+        // Best effort, as `BufWriter`'s drop: a writer dropped without `finish` keeps
+        // what it wrote. Errors have nowhere to go here.
+        if self.file.is_some() {
+            let _ = self.write_buffer();
+        }
         let buffer = std::mem::take(&mut self.buffer);
         if let Ok(mut pool) = BUFFER_POOL.lock()
             && pool.len() < POOLED_BUFFERS
         {
             pool.push(buffer);
         }
-        Ok(self.file)
     }
 }
 
@@ -239,7 +262,8 @@ impl Write for FileSink {
             // file's position. At most up to the buffer's start, so the buffer stays ahead.
             use std::os::unix::fs::FileExt;
             let n = buf.len().min((self.flushed - self.cursor) as usize);
-            self.file.write_all_at(&buf[..n], self.cursor)?;
+            let at = self.cursor;
+            self.file()?.write_all_at(&buf[..n], at)?;
             self.cursor += n as u64;
             return Ok(n);
         }
@@ -768,6 +792,18 @@ mod tests {
             drop(sink.into_file().unwrap());
             prop_assert_eq!(std::fs::read(&path).unwrap(), model.into_inner());
         }
+    }
+
+    #[test]
+    fn a_sink_dropped_without_into_file_keeps_what_was_written() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("sink.bin");
+        let mut sink = FileSink::new(std::fs::File::create(&path).unwrap(), 1024).unwrap();
+        sink.write_all(b"header").unwrap();
+        sink.seek(SeekFrom::Start(0)).unwrap();
+        sink.write_all(b"H").unwrap();
+        drop(sink);
+        assert_eq!(std::fs::read(&path).unwrap(), b"Header");
     }
 
     #[test]
