@@ -97,10 +97,16 @@ fn logged_schema(committed: &'static str) -> Arc<str> {
 pub const ANNOTATIONS: &[&str] = &["description", "title", "$comment", "examples"];
 
 /// Removes the [`ANNOTATIONS`] from `schema` and every schema inside it. The
-/// keys of `properties`, `patternProperties`, `$defs` and `definitions` are
-/// names, not keywords: a property called `description` stays.
+/// keys of `properties`, `patternProperties`, `dependentSchemas`, `$defs` and
+/// `definitions` are names, not keywords: a property called `description` stays.
 pub fn strip_annotations(schema: &mut serde_json::Value) {
-    const NAMED: &[&str] = &["properties", "patternProperties", "$defs", "definitions"];
+    const NAMED: &[&str] = &[
+        "properties",
+        "patternProperties",
+        "dependentSchemas",
+        "$defs",
+        "definitions",
+    ];
     match schema {
         serde_json::Value::Object(map) => {
             map.retain(|key, _| !ANNOTATIONS.contains(&key.as_str()));
