@@ -484,11 +484,15 @@ pub fn fmt_length(v: f64) -> String {
 
 /// Runs `f` on a rayon pool of `threads` threads (0: one per core).
 pub fn with_threads<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> Result<T> {
-    let pool = rayon::ThreadPoolBuilder::new()
+    Ok(thread_pool(threads)?.install(f))
+}
+
+/// A rayon pool of `threads` threads (0: one per core).
+pub fn thread_pool(threads: usize) -> Result<rayon::ThreadPool> {
+    rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
-        .context("starting the worker thread pool")?;
-    Ok(pool.install(f))
+        .context("starting the worker thread pool")
 }
 
 pub fn parse_point(s: &str) -> Result<Point, String> {

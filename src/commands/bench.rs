@@ -201,12 +201,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let pools = args
         .threads
         .iter()
-        .map(|&threads| {
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .context("starting the worker thread pool")
-        })
+        .map(|&threads| crate::args::thread_pool(threads))
         .collect::<Result<Vec<_>>>()?;
     let mut measurements = Vec::new();
     for name in &names {
