@@ -50,6 +50,21 @@ const LONG_RUN: [&str; 9] = [
     "2",
 ];
 
+/// A run that lasts many seconds, for tests that kill its supervisor in the middle: on a
+/// fast host [`LONG_RUN`] is over in under 0.2 s, and a kill after the stages have ended
+/// is not the case such a test is about.
+const ENDLESS_RUN: [&str; 9] = [
+    "plan",
+    "--shape",
+    "plug",
+    "--rho",
+    "10",
+    "-n",
+    "200000",
+    "--workers",
+    "2",
+];
+
 /// A run of a few perturbations, for tests about its start.
 const SHORT_RUN: [&str; 6] = ["plan", "--shape", "plug", "-n", "50", "-q"];
 
@@ -233,7 +248,8 @@ fn a_foreign_or_forged_plan_result_on_the_control_service_is_logged_and_ignored(
 }
 
 /// Kills `plan` with SIGKILL at several moments, from right after the start to the middle
-/// of the run; every time its stages must be gone, with every file of the run, within 10 s
+/// of a run that would last many seconds ([`ENDLESS_RUN`]); every time its stages must be
+/// gone, with every file of the run, within 10 s
 /// (they go within milliseconds; the bound leaves room for a machine loaded by the
 /// parallel tests, under which 2 s was once exceeded). `PUSHGRASP_ORPHAN_TRIALS=N` runs N
 /// trials (kills spread over the first 600 ms) instead and prints each time: the measurement
@@ -251,7 +267,7 @@ fn orphans_of_a_killed_plan_exit_and_remove_the_run_promptly() {
     let mut times = Vec::new();
     for (trial, delay) in delays_ms.into_iter().enumerate() {
         let id = unique(&format!("orphan{trial}"));
-        let mut run = start(&[&LONG_RUN[..], &["--ipc-prefix", &id, "--run-id", &id]].concat());
+        let mut run = start(&[&ENDLESS_RUN[..], &["--ipc-prefix", &id, "--run-id", &id]].concat());
         let supervisor = supervisor_env(run.child.id());
         let frozen = if trial == last {
             // In the middle of the run, once the workers have folded results, and killed
@@ -278,7 +294,7 @@ fn orphans_of_a_killed_plan_exit_and_remove_the_run_promptly() {
         let took = killed.elapsed();
         assert!(
             stages.is_empty() && left.is_empty(),
-            "trial {trial}: stages {stages:?} and {} files still there after {took:?}",
+            "trial {trial}: stages {stages:?} and {} files still there after {took:?}: {left:?}",
             left.len()
         );
         assert!(
