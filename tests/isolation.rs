@@ -38,32 +38,12 @@ fn temp_dir(name: &str) -> PathBuf {
     dir
 }
 
-const LONG_RUN: [&str; 9] = [
-    "plan",
-    "--shape",
-    "plug",
-    "--rho",
-    "10",
-    "-n",
-    "1500",
-    "--workers",
-    "2",
-];
+const LONG_RUN: [&str; 9] = common::plug_run("1500");
 
 /// A run that lasts many seconds, for tests that kill its supervisor in the middle: on a
 /// fast host [`LONG_RUN`] is over in under 0.2 s, and a kill after the stages have ended
 /// is not the case such a test is about.
-const ENDLESS_RUN: [&str; 9] = [
-    "plan",
-    "--shape",
-    "plug",
-    "--rho",
-    "10",
-    "-n",
-    "200000",
-    "--workers",
-    "2",
-];
+const ENDLESS_RUN: [&str; 9] = common::plug_run("200000");
 
 /// A run of a few perturbations, for tests about its start.
 const SHORT_RUN: [&str; 6] = ["plan", "--shape", "plug", "-n", "50", "-q"];

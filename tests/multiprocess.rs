@@ -74,20 +74,8 @@ fn assert_no_leftovers(id: &str) {
 fn start_long_run(id: &str, dir: &Path, perturbations: &str, extra: &[&str]) -> Running {
     let mut command = Command::new(env!("CARGO_BIN_EXE_pushgrasp"));
     command
-        .args([
-            "plan",
-            "--shape",
-            "plug",
-            "--rho",
-            "10",
-            "-n",
-            perturbations,
-            "--workers",
-            "2",
-            "--json",
-            "--ipc-prefix",
-            id,
-        ])
+        .args(common::plug_run(perturbations))
+        .args(["--json", "--ipc-prefix", id])
         .args(["--run-id", id, "--record"])
         .arg(dir)
         .args(extra);

@@ -11,6 +11,22 @@ use std::time::{Duration, Instant};
 
 use nix::sys::signal::Signal;
 
+/// `plan` of the built-in plug at `--rho 10` with two worker processes and
+/// `perturbations` perturbations: the run the multi-process tests fault.
+pub const fn plug_run(perturbations: &str) -> [&str; 9] {
+    [
+        "plan",
+        "--shape",
+        "plug",
+        "--rho",
+        "10",
+        "-n",
+        perturbations,
+        "--workers",
+        "2",
+    ]
+}
+
 /// A test's scratch directory under the system's temporary directory, named after the
 /// test and this test process. It is removed when the test passes and kept when it fails
 /// (its path is printed then), so that a failure can be examined afterwards.

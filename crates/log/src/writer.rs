@@ -199,17 +199,11 @@ impl FileSink {
         self.flushed + self.buffer.len() as u64
     }
 
-    fn file(&mut self) -> std::io::Result<&mut File> {
-        self.file.as_mut().ok_or_else(closed)
-    }
-
     /// Writes the buffer to the file (the file's own position is always `flushed`).
     fn write_buffer(&mut self) -> std::io::Result<()> {
         if !self.buffer.is_empty() {
-            let buffer = std::mem::take(&mut self.buffer);
-            let written = self.file().and_then(|file| file.write_all(&buffer));
-            self.buffer = buffer;
-            written?;
+            let file = self.file.as_mut().ok_or_else(closed)?;
+            file.write_all(&self.buffer)?;
             self.flushed += self.buffer.len() as u64;
             self.buffer.clear();
         }
@@ -230,10 +224,8 @@ fn closed() -> std::io::Error {
 impl Drop for FileSink {
     fn drop(&mut self) {
         // Best effort, as `BufWriter`'s drop: a writer dropped without `finish` keeps
-        // what it wrote. Errors have nowhere to go here.
-        if self.file.is_some() {
-            let _ = self.write_buffer();
-        }
+        // what it wrote (after `into_file` the buffer is empty). Errors have nowhere to go.
+        let _ = self.write_buffer();
         let buffer = std::mem::take(&mut self.buffer);
         if let Ok(mut pool) = BUFFER_POOL.lock()
             && pool.len() < POOLED_BUFFERS
@@ -262,8 +254,8 @@ impl Write for FileSink {
             // file's position. At most up to the buffer's start, so the buffer stays ahead.
             use std::os::unix::fs::FileExt;
             let n = buf.len().min((self.flushed - self.cursor) as usize);
-            let at = self.cursor;
-            self.file()?.write_all_at(&buf[..n], at)?;
+            let file = self.file.as_ref().ok_or_else(closed)?;
+            file.write_all_at(&buf[..n], self.cursor)?;
             self.cursor += n as u64;
             return Ok(n);
         }

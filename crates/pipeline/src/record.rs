@@ -94,7 +94,7 @@ fn logged_schema(committed: &'static str) -> Arc<str> {
 
 /// JSON Schema keywords that only document (annotations: no effect on which
 /// instances validate).
-pub const ANNOTATIONS: &[&str] = &["description", "title", "$comment", "examples"];
+const ANNOTATIONS: &[&str] = &["description", "title", "$comment", "examples"];
 
 /// Removes the [`ANNOTATIONS`] from `schema` and every schema inside it. The
 /// keys of `properties`, `patternProperties`, `dependentSchemas`, `$defs` and
