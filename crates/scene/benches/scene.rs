@@ -2,14 +2,19 @@
 //! `l_bracket` at the benchmark setting (rho 20, |Phi| 9: 2590 candidates),
 //! planned with 30 perturbations, all 30 drawn.
 //!
-//! `cargo bench -p pushgrasp-scene --bench scene`. `json` is the fast path
-//! the pipeline calls ([`foxglove_scene_update_json`]); `value_to_string` is
-//! the `serde_json::Value` API followed by `.to_string()`.
+//! `cargo bench -p pushgrasp-scene --bench scene`. A recorded run writes
+//! `json_no_report` at its start (the part and its perturbations) and
+//! `plan_update_json` at its end (what the plan adds:
+//! [`foxglove_plan_update_json`]); `json` is the whole scene in one message
+//! ([`foxglove_scene_update_json`]) and `value_to_string` the same through the
+//! `serde_json::Value` API followed by `.to_string()`.
 #![allow(missing_docs)]
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use pushgrasp_core::{ObjectModel, PlanParams, Point, plan};
-use pushgrasp_scene::{foxglove_scene_update, foxglove_scene_update_json};
+use pushgrasp_scene::{
+    foxglove_plan_update_json, foxglove_scene_update, foxglove_scene_update_json,
+};
 use std::hint::black_box;
 
 fn model(name: &str) -> ObjectModel {
@@ -49,6 +54,10 @@ fn scene(c: &mut Criterion) {
         b.iter(|| {
             foxglove_scene_update_json(black_box(&model), Some(&report), &perturbations, ts, 1.0)
         })
+    });
+    // What a recorded run writes at its end: the entities its plan adds.
+    group.bench_function("plan_update_json", |b| {
+        b.iter(|| foxglove_plan_update_json(black_box(&model), &report, ts, 1.0))
     });
     group.bench_function("json_no_report", |b| {
         b.iter(|| foxglove_scene_update_json(black_box(&model), None, &perturbations, ts, 1.0))
