@@ -445,12 +445,11 @@ pub fn plan(model: &ObjectModel) -> PlanReport {
             // the size. Batch b + 1 is evaluated while batch b is folded (the fold is serial,
             // in k order), so the fold leaves no core idle; after a stop, at most that one
             // batch was evaluated for nothing.
-            let threads = rayon::current_num_threads() as u64;
-            let batch = (16 * threads).max(64);
+            let batch = (16 * rayon::current_num_threads()).max(64) as u64;
             let mut issued = 0;
             let mut next_range = |aggregator: &Aggregator| {
                 let start = issued;
-                issued = (start + next_batch(limit - start.min(limit), batch, threads)).min(limit);
+                issued = (start + batch).min(limit);
                 (start < limit && !aggregator.is_done()).then_some(start..issued)
             };
             let evaluate = |range: std::ops::Range<u64>| -> Vec<ShapeEvaluation> {
@@ -478,19 +477,6 @@ pub fn plan(model: &ObjectModel) -> PlanReport {
         },
     );
     aggregator.finish(&nominal)
-}
-
-/// How many perturbations the next batch of [`plan`] evaluates, with
-/// `remaining` left to issue: `batch` while plenty remain, then half of
-/// what remains (at least four per thread), so that the last batch, whose
-/// fold nothing overlaps, is short.
-fn next_batch(remaining: u64, batch: u64, threads: u64) -> u64 {
-    let smallest = 4 * threads.max(1);
-    if remaining <= batch + smallest {
-        (remaining / 2).max(smallest).min(remaining)
-    } else {
-        batch
-    }
 }
 
 /// [`plan`] under an adaptive policy: each round's subset is evaluated in
@@ -532,38 +518,5 @@ fn plan_adaptive(model: &ObjectModel) -> PlanReport {
     match fold {
         Some(fold) => fold.finish(&nominal),
         None => Aggregator::new(model).finish(&nominal),
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::next_batch;
-
-    /// The batch sizes [`plan`] issues for `limit` perturbations.
-    fn schedule(limit: u64, batch: u64, threads: u64) -> Vec<u64> {
-        let mut sizes = Vec::new();
-        let mut issued = 0;
-        while issued < limit {
-            let size = next_batch(limit - issued, batch, threads);
-            assert!(size > 0, "a batch of nothing at {issued} of {limit}");
-            sizes.push(size);
-            issued += size;
-        }
-        sizes
-    }
-
-    #[test]
-    fn batches_cover_every_perturbation_once_and_shrink_towards_the_end() {
-        assert_eq!(schedule(100, 64, 2), [64, 18, 9, 8, 1]);
-        assert_eq!(schedule(100, 64, 1), [64, 18, 9, 4, 4, 1]);
-        for threads in 1..=4 {
-            for limit in 0..600 {
-                let sizes = schedule(limit, 64, threads);
-                assert_eq!(sizes.iter().sum::<u64>(), limit);
-                assert!(sizes.iter().all(|&s| s <= 64));
-                // The last batch, folded with nothing beside it, is at most four per thread.
-                assert!(sizes.last().is_none_or(|&s| s <= 4 * threads));
-            }
-        }
     }
 }
