@@ -104,7 +104,7 @@ pub fn run(args: &PlanArgs) -> Result<()> {
         .map_err(|e| input_error(format!("--run-id: {e}")))?;
     // One live multi-process run per run id (for this user): a second start is refused,
     // not merged. Held until the run is over.
-    let _live = match args.in_process {
+    let mut live = match args.in_process {
         true => None,
         false => Some(RunLock::acquire(&run_id).context("starting the run")?),
     };
@@ -115,6 +115,11 @@ pub fn run(args: &PlanArgs) -> Result<()> {
             Some(id) => Prefix::for_run(id).map_err(|e| input_error(e.to_string()))?,
             None => Prefix::for_run_id(&run_id),
         };
+        // So that the next run removes this one's shared memory should this process be
+        // killed before it does.
+        if let Some(lock) = &mut live {
+            lock.name_prefix(&prefix).context("starting the run")?;
+        }
         let exe = std::env::current_exe().context("locating the pushgrasp executable")?;
         Mode::Processes(ProcessMode::new(exe, prefix, workers, &model))
     };

@@ -106,6 +106,12 @@ impl Prefix {
         Self(format!("{PREFIX_HEAD}{id}_"))
     }
 
+    /// The prefix whose full string ([`Prefix::as_str`]) is `full`, if that is one.
+    pub(crate) fn from_full(full: &str) -> Option<Prefix> {
+        let id = full.strip_prefix(PREFIX_HEAD)?.strip_suffix('_')?;
+        Prefix::for_run(id).ok()
+    }
+
     /// The full prefix string, e.g. `pg_run42_`.
     pub fn as_str(&self) -> &str {
         &self.0

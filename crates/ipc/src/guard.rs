@@ -30,7 +30,8 @@ use std::os::unix::ffi::OsStrExt;
 use std::os::unix::fs::{MetadataExt, OpenOptionsExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 
-use crate::config::{IpcConfig, default_root, ensure_private_dir, shm_dir};
+use crate::cleanup::cleanup_prefix;
+use crate::config::{IpcConfig, Prefix, default_root, ensure_private_dir, shm_dir};
 use crate::error::{IpcError, Result};
 
 const GLOBAL_SEGMENT_SUFFIX: &[u8] = b".global_mgmt";
@@ -204,7 +205,8 @@ pub(crate) fn create_private_global_segment(iox: &iceoryx2::config::Config) -> R
 /// Proof that this process is the only live run of a run id (for this user): an exclusive
 /// lock on `<root>/runs/<sha1 of the id>.lock`, held until dropped. The lock goes with the
 /// process, so a killed run frees its id at once; the file it leaves is removed by the
-/// next `acquire` of any id.
+/// next `acquire` of any id, with the shared memory of the prefix it names
+/// ([`RunLock::name_prefix`]).
 ///
 /// ```no_run
 /// let _live = pushgrasp_ipc::RunLock::acquire("20261215T120000Z-ab12")?;
@@ -298,7 +300,26 @@ impl RunLock {
     pub fn path(&self) -> &Path {
         &self.path
     }
+
+    /// Names the iceoryx2 prefix of the run in its lock file, its services in the lock's
+    /// root. Should the process be killed before it removes the run's shared memory itself
+    /// (for instance after its stages ended), the next [`RunLock::acquire_in`] of this root
+    /// that finds the lock free removes what the prefix left ([`cleanup_prefix`]), unless
+    /// a live node still uses it.
+    ///
+    /// # Errors
+    /// [`IpcError::Io`] if the lock file cannot be written.
+    pub fn name_prefix(&mut self, prefix: &Prefix) -> Result<()> {
+        writeln!(self.file, "{PREFIX_LINE}{prefix}").map_err(|source| IpcError::Io {
+            op: "write",
+            path: self.path.clone(),
+            source,
+        })
+    }
 }
+
+/// The line of a lock file that names its run's prefix ([`RunLock::name_prefix`]).
+const PREFIX_LINE: &str = "prefix ";
 
 /// At most this many other lock files are looked at per [`RunLock::acquire_in`].
 const STALE_LOCKS_PER_ACQUIRE: usize = 64;
@@ -325,12 +346,36 @@ fn remove_stale_locks(dir: &Path, own: &Path) {
             continue;
         };
         if file.try_lock().is_ok() {
-            if still_named(&file, &path) {
+            if still_named(&file, &path) && remove_dead_prefix(&file, dir) {
                 let _ = std::fs::remove_file(&path);
             }
             let _ = file.unlock();
         }
     }
+}
+
+/// Removes what the run of the free lock `file` (in `dir`, `<root>/runs`) left under the
+/// prefix it names, if any; whether the lock file may go. It stays while a live node uses
+/// the prefix (an orphaned stage still ending), for a later sweep.
+fn remove_dead_prefix(mut file: &File, dir: &Path) -> bool {
+    let mut text = String::new();
+    if file.read_to_string(&mut text).is_err() {
+        return true;
+    }
+    let Some(prefix) = text
+        .lines()
+        .find_map(|line| line.strip_prefix(PREFIX_LINE))
+        .and_then(Prefix::from_full)
+    else {
+        return true;
+    };
+    let mut cfg = IpcConfig::new(prefix);
+    if let Some(root) = dir.parent()
+        && root != default_root()
+    {
+        cfg = cfg.with_root(root);
+    }
+    !matches!(cleanup_prefix(&cfg), Err(IpcError::PrefixInUse { .. }))
 }
 
 /// Whether `path` still names the open `file` (and not a newer file, or nothing).

@@ -645,3 +645,71 @@ mod arbitrary {
         dom.finish();
     }
 }
+
+#[test]
+fn the_next_run_lock_removes_what_a_killed_run_left_under_its_prefix_once_no_node_uses_it() {
+    let root = std::env::temp_dir().join(format!("pgipc-{}", Prefix::unique().id()));
+    let dom = Domain::new(IpcConfig::unique().with_root(&root));
+    // What a plan killed after its stages ended but before its own cleanup leaves: the
+    // prefix's files, and a lock file naming the prefix that no process holds.
+    let first = RunLock::acquire_in(&root, "Starter-1").unwrap();
+    let killed = root
+        .join("runs")
+        .join("00000000000000000000000000000000killed.lock");
+    std::fs::write(
+        &killed,
+        format!("pid 999999\nKilled-1\nprefix {}\n", dom.cfg.prefix()),
+    )
+    .unwrap();
+    // And a run that is still alive: its node keeps the prefix from being swept.
+    let node = IpcNode::new(&dom.cfg, Role::Plan).unwrap();
+    let publisher = node.control_publisher().unwrap();
+    publisher.send(b"x").unwrap();
+    assert!(!leftover_files(&dom.cfg).unwrap().is_empty());
+    let next = RunLock::acquire_in(&root, "Next-1").unwrap();
+    assert!(killed.exists(), "the lock of a prefix in use was removed");
+    assert!(!leftover_files(&dom.cfg).unwrap().is_empty());
+    // The node gone (its process killed, say), the next acquire removes the rest.
+    drop(publisher);
+    drop(node);
+    assert!(!leftover_files(&dom.cfg).unwrap().is_empty());
+    let last = RunLock::acquire_in(&root, "Next-2").unwrap();
+    assert!(!killed.exists(), "the free lock file is still there");
+    let left = leftover_files(&dom.cfg).unwrap();
+    assert!(left.is_empty(), "left behind: {left:#?}");
+    drop((first, next, last));
+    dom.finish();
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn a_lock_file_naming_no_valid_prefix_is_removed_without_touching_other_files() {
+    let root = std::env::temp_dir().join(format!("pgipc-{}", Prefix::unique().id()));
+    let dom = Domain::new(IpcConfig::unique().with_root(&root));
+    let node = IpcNode::new(&dom.cfg, Role::Plan).unwrap();
+    let first = RunLock::acquire_in(&root, "Starter-2").unwrap();
+    // `pg_` alone (or an id outside [a-z0-9-]) would name every run's files.
+    let runs = root.join("runs");
+    for (name, line) in [
+        ("a", "prefix pg_"),
+        ("b", "prefix pg__"),
+        ("c", "prefix pg_A_"),
+    ] {
+        std::fs::write(
+            runs.join(format!("{name}.lock")),
+            format!("pid 1\nX\n{line}\n"),
+        )
+        .unwrap();
+    }
+    drop(node);
+    let before = leftover_files(&dom.cfg).unwrap();
+    assert!(!before.is_empty());
+    let next = RunLock::acquire_in(&root, "Next-3").unwrap();
+    for name in ["a", "b", "c"] {
+        assert!(!runs.join(format!("{name}.lock")).exists());
+    }
+    assert_eq!(leftover_files(&dom.cfg).unwrap(), before);
+    drop((first, next));
+    dom.finish();
+    let _ = std::fs::remove_dir_all(&root);
+}
