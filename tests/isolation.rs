@@ -1,7 +1,8 @@
 //! Runs are isolated from each other and from other local accounts (issue 9, item 3):
 //! run ids map to distinct shared-memory prefixes, a live id is not started twice, stages
 //! accept only their own run's messages from the stage that may send them, orphans of a
-//! killed `plan` clean up, and a planted global management segment is refused.
+//! killed `plan` clean up (and the next `plan` after one killed with its stages), and a
+//! planted global management segment is refused.
 //! Every test uses its own run ids and prefixes.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 
@@ -290,6 +291,60 @@ fn orphans_of_a_killed_plan_exit_and_remove_the_run_promptly() {
         times[times.len() / 2],
         times[times.len() - 1]
     );
+}
+
+/// `plan` killed together with its stages (SIGKILL to the process group): no orphan is
+/// left to remove the run, so the next `plan` of the user does, through the prefix the
+/// killed run's lock file names.
+#[test]
+fn the_next_plan_removes_what_a_plan_killed_with_its_stages_left() {
+    use std::os::unix::process::CommandExt;
+    let id = unique("groupkill");
+    let mut command = bin();
+    command
+        .args(ENDLESS_RUN)
+        .args(["--ipc-prefix", &id, "--run-id", &id, "--json"])
+        .process_group(0);
+    let mut run = Running::spawn(command);
+    let supervisor = supervisor_env(run.child.id());
+    run.wait_for_progress(50);
+    assert!(!leftovers_of_prefix_id(&id).is_empty());
+    // The run's lock file: its second line is the run id.
+    let runs = pushgrasp_ipc::default_root().join("runs");
+    let (lock, named) = std::fs::read_dir(&runs)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter_map(|e| Some((e.path(), std::fs::read_to_string(e.path()).ok()?)))
+        .find(|(_, text)| text.lines().nth(1) == Some(id.as_str()))
+        .expect("the run's lock file");
+    assert!(named.contains(&format!("prefix pg_{id}_")), "{named}");
+    let group = nix::unistd::Pid::from_raw(run.child.id() as i32);
+    nix::sys::signal::killpg(group, nix::sys::signal::Signal::SIGKILL).unwrap();
+    run.child.wait().unwrap();
+    let killed = Instant::now();
+    while !pids_with_env(&supervisor).is_empty() {
+        assert!(
+            killed.elapsed() < Duration::from_secs(10),
+            "a stage outlived SIGKILL"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    // The next run (another id) takes a run lock, and with it removes the rest, unless a
+    // plan of a test beside this one already did.
+    let next = pushgrasp(&[&SHORT_RUN[..], &["--run-id", &unique("groupkill-next")]].concat());
+    assert!(
+        next.status.success(),
+        "{}",
+        String::from_utf8_lossy(&next.stderr)
+    );
+    let left = leftovers_of_prefix_id(&id);
+    assert!(
+        left.is_empty(),
+        "{} files left, among them {:?}",
+        left.len(),
+        &left[..left.len().min(3)]
+    );
+    assert!(!lock.exists(), "the killed run's lock file is still there");
 }
 
 /// The name iceoryx2 0.10 gives the global management segment of prefix `pg_<id>_`.
