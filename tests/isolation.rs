@@ -318,11 +318,28 @@ fn the_next_plan_removes_what_a_plan_killed_with_its_stages_left() {
         .find(|(_, text)| text.lines().nth(1) == Some(id.as_str()))
         .expect("the run's lock file");
     assert!(named.contains(&format!("prefix pg_{id}_")), "{named}");
+    let stages = pids_with_env(&supervisor);
+    assert!(!stages.is_empty());
     let group = nix::unistd::Pid::from_raw(run.child.id() as i32);
     nix::sys::signal::killpg(group, nix::sys::signal::Signal::SIGKILL).unwrap();
     run.child.wait().unwrap();
+    // Until every stage has exited: gone, or a zombie without threads. Only then are its
+    // locks, which iceoryx2 reads as the node's life, released: a zombie leader's other
+    // threads may still be exiting with the process's files.
+    let exited = |pid: &i32| {
+        let zombie = std::fs::read_to_string(format!("/proc/{pid}/stat")).map(|stat| {
+            stat.rsplit(')')
+                .next()
+                .is_some_and(|rest| matches!(rest.trim_start().chars().next(), Some('Z' | 'X')))
+        });
+        let threads = std::fs::read_dir(format!("/proc/{pid}/task")).map(|d| d.count());
+        match (zombie, threads) {
+            (Err(_), _) | (_, Err(_)) => true,
+            (Ok(zombie), Ok(threads)) => zombie && threads <= 1,
+        }
+    };
     let killed = Instant::now();
-    while !pids_with_env(&supervisor).is_empty() {
+    while !stages.iter().all(exited) {
         assert!(
             killed.elapsed() < Duration::from_secs(10),
             "a stage outlived SIGKILL"
