@@ -275,8 +275,9 @@ fn orphans_of_a_killed_plan_exit_and_remove_the_run_promptly() {
         let took = killed.elapsed();
         assert!(
             stages.is_empty() && left.is_empty(),
-            "trial {trial}: stages {stages:?} and {} files still there after {took:?}: {left:?}",
-            left.len()
+            "trial {trial}: stages {stages:?} and {} files still there after {took:?}, among them {:?}",
+            left.len(),
+            &left[..left.len().min(3)]
         );
         assert!(
             took < Duration::from_secs(10),

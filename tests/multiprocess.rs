@@ -155,19 +155,12 @@ fn requeues(run: &Path) -> Vec<String> {
         .collect()
 }
 
+/// The same run in one process: results do not depend on workers, threads or processes.
 fn in_process_reference(perturbations: &str) -> String {
-    result_of(&pushgrasp(&[
-        "plan",
-        "--shape",
-        "plug",
-        "--rho",
-        "10",
-        "-n",
-        perturbations,
-        "--json",
-        "-q",
-        "--in-process",
-    ]))
+    let run = common::plug_run(perturbations);
+    result_of(&pushgrasp(
+        &[&run[..], &["--json", "-q", "--in-process"]].concat(),
+    ))
 }
 
 #[test]

@@ -32,18 +32,8 @@ fn unique(test: &str) -> String {
     format!("r{}-{test}", std::process::id() % 100_000)
 }
 
-const RUN: [&str; 10] = [
-    "plan",
-    "--shape",
-    "plug",
-    "--rho",
-    "10",
-    "-n",
-    "1500",
-    "--workers",
-    "2",
-    "--json",
-];
+/// The run the tests record, interrupt and resume.
+const RUN: [&str; 9] = common::plug_run("1500");
 
 /// `resume --json` of a run directory: the whole document.
 fn resume(run: &Path) -> serde_json::Value {
@@ -63,7 +53,14 @@ fn reference(dir: &Path) -> serde_json::Value {
     let o = pushgrasp(
         &[
             &RUN[..],
-            &["-q", "--record", dir.to_str().unwrap(), "--run-id", &id],
+            &[
+                "--json",
+                "-q",
+                "--record",
+                dir.to_str().unwrap(),
+                "--run-id",
+                &id,
+            ],
         ]
         .concat(),
     );
@@ -85,7 +82,14 @@ fn kill(pid: i32, signal: nix::sys::signal::Signal) {
 fn start(dir: &Path, id: &str) -> Child {
     bin()
         .args(RUN)
-        .args(["-q", "--record", dir.to_str().unwrap(), "--run-id", id])
+        .args([
+            "--json",
+            "-q",
+            "--record",
+            dir.to_str().unwrap(),
+            "--run-id",
+            id,
+        ])
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
@@ -95,10 +99,13 @@ fn start(dir: &Path, id: &str) -> Child {
 /// `plan` of `RUN` recorded into `dir/<id>` with `extra` options, reporting progress.
 fn start_with_progress(dir: &Path, id: &str, extra: &[&str]) -> Running {
     let mut command = bin();
-    command
-        .args(RUN)
-        .args(extra)
-        .args(["--record", dir.to_str().unwrap(), "--run-id", id]);
+    command.args(RUN).args(extra).args([
+        "--json",
+        "--record",
+        dir.to_str().unwrap(),
+        "--run-id",
+        id,
+    ]);
     Running::spawn(command)
 }
 
