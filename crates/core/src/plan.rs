@@ -2,6 +2,10 @@
 //! any order, on any number of threads), then aggregate the evaluations in
 //! `k` order. The result is bit-identical however the evaluations ran.
 
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Mutex, MutexGuard};
+
 use rayon::prelude::*;
 
 use crate::geometry::{self, Point};
@@ -434,49 +438,109 @@ pub fn plan(model: &ObjectModel) -> PlanReport {
     if !model.params.policy.is_fixed() {
         return plan_adaptive(model);
     }
+    let fold = OrderedFold::new(Aggregator::new(model));
     // The nominal evaluation runs beside the perturbations rather than after
     // them, so that it does not leave a core idle at the end.
-    let (nominal, aggregator) = rayon::join(
+    let (nominal, ()) = rayon::join(
         || model.evaluate_nominal(),
         || {
-            let mut aggregator = Aggregator::new(model);
-            let limit = model.params.perturbations as u64;
-            // Batches bound memory and let a stop rule end the run; results do not depend on
-            // the size. Batch b + 1 is evaluated while batch b is folded (the fold is serial,
-            // in k order), so the fold leaves no core idle; after a stop, at most that one
-            // batch was evaluated for nothing.
-            let batch = (16 * rayon::current_num_threads()).max(64) as u64;
-            let mut issued = 0;
-            let mut next_range = |aggregator: &Aggregator| {
-                let start = issued;
-                issued = (start + batch).min(limit);
-                (start < limit && !aggregator.is_done()).then_some(start..issued)
-            };
-            let evaluate = |range: std::ops::Range<u64>| -> Vec<ShapeEvaluation> {
-                range
-                    .into_par_iter()
-                    .map(|k| with_scratch(|scratch| model.evaluate_k(k, scratch)))
-                    .collect()
-            };
-            let mut folding = next_range(&aggregator).map(evaluate);
-            while let Some(evaluations) = folding {
-                let upcoming = next_range(&aggregator);
-                let ((), evaluated) = rayon::join(
-                    || {
-                        for evaluation in &evaluations {
-                            if !aggregator.add(evaluation) {
-                                break;
-                            }
+            // One evaluation loop per thread, each taking the next `k` of one
+            // shared counter, so that the evaluations run close to `k` order,
+            // and each folding whatever prefix of them is ready when it finds
+            // the fold free. No core waits for a batch's slowest evaluation or
+            // for the fold of a last batch: the fold follows a perturbation or
+            // two behind, and after a stop rule fires at most one evaluation
+            // per thread was made for nothing.
+            rayon::scope(|scope| {
+                for _ in 0..rayon::current_num_threads() {
+                    scope.spawn(|_| {
+                        while let Some(k) = fold.claim() {
+                            let evaluation = with_scratch(|scratch| model.evaluate_k(k, scratch));
+                            fold.offer(evaluation);
                         }
-                    },
-                    || upcoming.map(evaluate),
-                );
-                folding = evaluated;
-            }
-            aggregator
+                    });
+                }
+            });
         },
     );
-    aggregator.finish(&nominal)
+    fold.into_aggregator().finish(&nominal)
+}
+
+/// An [`Aggregator`] fed from several threads: evaluations arrive in any order
+/// and are folded in `k` order, by whichever thread finds the fold free.
+struct OrderedFold {
+    /// The next `k` to hand out.
+    next: AtomicU64,
+    limit: u64,
+    /// Set once the fold is done (all folded, or the stop rule fired).
+    done: AtomicBool,
+    /// Evaluations that arrived before every smaller `k`.
+    waiting: Mutex<BTreeMap<u64, ShapeEvaluation>>,
+    aggregator: Mutex<Aggregator>,
+}
+
+impl OrderedFold {
+    fn new(aggregator: Aggregator) -> OrderedFold {
+        OrderedFold {
+            next: AtomicU64::new(aggregator.next_k()),
+            limit: aggregator.limit,
+            done: AtomicBool::new(aggregator.is_done()),
+            waiting: Default::default(),
+            aggregator: Mutex::new(aggregator),
+        }
+    }
+
+    /// The next perturbation to evaluate, or `None` when there is none left
+    /// or the fold is done.
+    fn claim(&self) -> Option<u64> {
+        if self.done.load(Ordering::Acquire) {
+            return None;
+        }
+        let k = self.next.fetch_add(1, Ordering::Relaxed);
+        (k < self.limit).then_some(k)
+    }
+
+    /// Hands in the evaluation of a claimed `k`, and folds what is ready
+    /// unless another thread is folding (that thread then folds it, or the
+    /// next offer does, or [`OrderedFold::into_aggregator`]).
+    fn offer(&self, evaluation: ShapeEvaluation) {
+        lock(&self.waiting).insert(evaluation.k, evaluation);
+        // Only one thread folds; another's offer finds its result in `waiting`.
+        let Ok(mut aggregator) = self.aggregator.try_lock() else {
+            return;
+        };
+        Self::fold_ready(&mut aggregator, &self.waiting);
+        if aggregator.is_done() {
+            self.done.store(true, Ordering::Release);
+        }
+    }
+
+    fn fold_ready(aggregator: &mut Aggregator, waiting: &Mutex<BTreeMap<u64, ShapeEvaluation>>) {
+        while !aggregator.is_done() {
+            let Some(evaluation) = lock(waiting).remove(&aggregator.next_k()) else {
+                break;
+            };
+            aggregator.add(&evaluation);
+        }
+    }
+
+    /// The aggregator, with every evaluation handed in folded (those past a
+    /// stop are ignored).
+    fn into_aggregator(self) -> Aggregator {
+        let mut aggregator = self
+            .aggregator
+            .into_inner()
+            .unwrap_or_else(|poisoned| poisoned.into_inner());
+        Self::fold_ready(&mut aggregator, &self.waiting);
+        aggregator
+    }
+}
+
+/// A lock on `mutex`, also after a panic elsewhere (which rayon re-raises).
+fn lock<T>(mutex: &Mutex<T>) -> MutexGuard<'_, T> {
+    mutex
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
 /// [`plan`] under an adaptive policy: each round's subset is evaluated in

@@ -6,8 +6,8 @@ use proptest::prelude::*;
 use pushgrasp_core::geometry::{first_self_intersection, point_segment_distance};
 use pushgrasp_core::mechanics::{Outcome, Scratch, Verdict, evaluate_reference, evaluate_shape};
 use pushgrasp_core::{
-    Approach, ObjectModel, Part, PlanParams, Point, Polygon, PushParams, SigmaSpec, Uncertainty,
-    approach_angles, explain, filter_polygon, generate_candidates, perturb, plan,
+    Approach, ObjectModel, Part, PlanParams, Point, Polygon, PushParams, SigmaSpec, StopRule,
+    Uncertainty, approach_angles, explain, filter_polygon, generate_candidates, perturb, plan,
 };
 
 /// A random star-shaped (hence simple) polygon of radius about 200.
@@ -173,8 +173,8 @@ fn subset_evaluation_matches_reference_on_every_built_in_shape() {
     }
 }
 
-#[test]
-fn results_do_not_depend_on_the_thread_count() {
+/// The tabbed bracket at a low density, with `stop_rule`.
+fn tabbed_bracket_model(stop_rule: StopRule) -> ObjectModel {
     let file = pushgrasp_shapes::builtin("tabbed_bracket").unwrap();
     let vertices: Vec<Point> = file
         .vertices
@@ -185,25 +185,62 @@ fn results_do_not_depend_on_the_thread_count() {
         density: 5.0,
         perturbations: 150,
         vertex_sigma: SigmaSpec::RelativeStd(0.03),
+        stop_rule,
         ..PlanParams::default()
     };
-    let model = ObjectModel::build(
+    ObjectModel::build(
         &vertices,
         file.center_of_mass.map(|[x, y]| Point::new(x, y)),
         params,
     )
-    .unwrap();
-    let run = |threads| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap()
-            .install(|| plan(&model))
-    };
-    let one = run(1);
-    assert_eq!(one, run(2));
-    assert_eq!(one, run(3));
+    .unwrap()
+}
+
+fn plan_on_threads(model: &ObjectModel, threads: usize) -> pushgrasp_core::PlanReport {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap()
+        .install(|| plan(model))
+}
+
+#[test]
+fn results_do_not_depend_on_the_thread_count() {
+    let model = tabbed_bracket_model(StopRule::Fixed);
+    let one = plan_on_threads(&model, 1);
+    assert_eq!(one, plan_on_threads(&model, 2));
+    assert_eq!(one, plan_on_threads(&model, 3));
     assert!(one.q_star > 0.0);
+}
+
+/// The fold stops at the same perturbation on any number of threads, however
+/// far the evaluations ran ahead of it, and also when several plans share the
+/// pool (as `sweep` runs them).
+#[test]
+fn a_stop_rule_stops_at_the_same_perturbation_on_any_number_of_threads() {
+    let model = tabbed_bracket_model(StopRule::MovingWindow {
+        window: 10,
+        tolerance: 0.05,
+        min_perturbations: 20,
+    });
+    let one = plan_on_threads(&model, 1);
+    assert!(
+        one.stopped_early,
+        "the rule must fire for this test to mean anything"
+    );
+    assert!(one.perturbations < 150);
+    for threads in [2, 4] {
+        assert_eq!(one, plan_on_threads(&model, threads), "{threads} threads");
+    }
+    let nested: Vec<_> = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap()
+        .install(|| {
+            use rayon::prelude::*;
+            (0..4).into_par_iter().map(|_| plan(&model)).collect()
+        });
+    assert!(nested.iter().all(|report| *report == one));
 }
 
 /// A closed outline of `n` vertices on a wobbly circle; `wobble` large enough
