@@ -115,9 +115,10 @@ impl Machine {
 /// aggregate need little CPU meanwhile), one otherwise (other workers, or the in-process
 /// runner's worker threads, use the other cores). The results are the same either way.
 fn worker_eval_threads(info: &RunInfo) -> usize {
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     if info.workers == 1 && info.mode != "in-process" {
-        cores.min(2)
+        // Asked only here: it reads the cgroup's CPU quota, about ten system
+        // calls, which an in-process run would otherwise pay per worker.
+        std::thread::available_parallelism().map_or(1, |n| n.get().min(2))
     } else {
         1
     }
