@@ -1,8 +1,8 @@
 //! The in-process runner: the stages on threads, connected by channels,
 //! exchanging exactly the messages that the stage processes exchange over
 //! shared memory. Each stage has a thread (under an adaptive policy the
-//! perturb and aggregate stages share one, see `Routes`); the plan loop runs
-//! on the caller's.
+//! perturb and aggregate stages and the first worker share one, see
+//! `Layout`); the plan loop runs on the caller's.
 //!
 //! ```text
 //!  plan --PlanRequest--> contour --ObjectModel--> perturb, workers, aggregate
@@ -12,9 +12,9 @@
 //! ```
 
 use std::path::PathBuf;
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender, TryRecvError};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
 use std::thread;
 use std::time::{Duration, Instant};
 
@@ -110,76 +110,133 @@ fn recorder(
     }
 }
 
+/// The plan loop's inbox. Every message a stage sends the plan is queued in
+/// order, but only those other than `Progress` wake the loop: it takes the
+/// queued progress whenever it wakes, at the latest every 100 ms. A wake-up
+/// per 1% of the run (a futex call on the sending stage's thread) was about
+/// 8% of a short adaptive run.
+#[derive(Default)]
+struct PlanInbox {
+    queue: Mutex<PlanQueue>,
+    wake: Condvar,
+}
+
+#[derive(Default)]
+struct PlanQueue {
+    messages: Vec<Shared>,
+    /// Whether a message that wakes the loop is queued.
+    wanted: bool,
+    shutdown: bool,
+}
+
+/// Why [`PlanInbox::take`] returned.
+enum PlanWake {
+    Mail,
+    TimedOut,
+    /// A stage failed (the plan loop ends the run with its error).
+    Shutdown,
+}
+
+impl PlanInbox {
+    fn queue(&self) -> MutexGuard<'_, PlanQueue> {
+        // The queue is only pushed to and drained, so a panicked sender left it whole.
+        self.queue.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+
+    fn put(&self, messages: Vec<Shared>, wake: bool) {
+        if messages.is_empty() {
+            return;
+        }
+        let mut queue = self.queue();
+        queue.messages.extend(messages);
+        if wake {
+            queue.wanted = true;
+            self.wake.notify_one();
+        }
+    }
+
+    fn shutdown(&self) {
+        self.queue().shutdown = true;
+        self.wake.notify_one();
+    }
+
+    /// Waits up to `timeout` for a message that wakes the loop; returns
+    /// everything queued, in the order it was sent.
+    fn take(&self, timeout: Duration) -> (Vec<Shared>, PlanWake) {
+        let queue = self.queue();
+        let (mut queue, _) = self
+            .wake
+            .wait_timeout_while(queue, timeout, |q| !q.wanted && !q.shutdown)
+            .unwrap_or_else(PoisonError::into_inner);
+        let woken = match (queue.shutdown, queue.wanted) {
+            (true, _) => PlanWake::Shutdown,
+            (false, true) => PlanWake::Mail,
+            (false, false) => PlanWake::TimedOut,
+        };
+        queue.wanted = false;
+        (std::mem::take(&mut queue.messages), woken)
+    }
+}
+
 /// Where each stage's outputs go: the inboxes of the receivers the routing
-/// table names.
-///
-/// Under an adaptive policy the perturb and aggregate stages share one
-/// thread and inbox (`aggregate` is `None`): a decision of the aggregate then
-/// reaches the perturb stage in the same thread, so between a round's last
-/// result and the next round's first lease there are two thread hand-offs
-/// (worker to that thread, and back), not three. A `fixed` run has no such
-/// synchronisation points, and there the two stages on their own threads
-/// overlap: one thread for both made large fixed runs slower (a worker's
-/// request waited behind the fold of the results before it).
+/// table names. Stages that share a thread (see `Layout`) share its inbox,
+/// and a message goes into an inbox once, whichever of its stages receive it.
 #[derive(Clone)]
 struct Routes {
-    /// The perturb stage's inbox, and the aggregate's when they share a thread.
-    perturb: Sender<Mail>,
-    aggregate: Option<Sender<Mail>>,
-    workers: Vec<Sender<Mail>>,
-    plan: Sender<Mail>,
+    /// One inbox per stage thread.
+    inboxes: Vec<Sender<Mail>>,
+    /// Index into `inboxes` of each stage's inbox.
+    perturb: usize,
+    aggregate: usize,
+    workers: Vec<usize>,
+    plan: Arc<PlanInbox>,
 }
 
 impl Routes {
-    /// Sends `out` to its receivers, one mail per receiver. A receiver that
-    /// has already finished is not an error. The contour stage runs before
-    /// the threads start and is fed directly.
+    /// Sends `out` to its receivers, one mail per inbox. A receiver that has
+    /// already finished is not an error. The contour stage runs before the
+    /// threads start and is fed directly.
     fn route(&self, out: Vec<Outgoing>) {
-        let mut perturb = Vec::new();
-        let mut aggregate = Vec::new();
+        let mut mail = vec![Vec::new(); self.inboxes.len()];
         let mut plan = Vec::new();
-        let mut workers = vec![Vec::new(); self.workers.len()];
+        let mut wake_plan = false;
+        let mut targets = Vec::with_capacity(self.inboxes.len());
         for o in out {
-            let bytes = o.bytes;
             let route = routing::route(&o.event);
-            let addressee = routing::addressee(&o.event);
+            let receives = |stage| route.receivers.contains(&stage);
+            targets.clear();
+            if receives(Stage::Perturb) {
+                targets.push(self.perturb);
+            }
+            if receives(Stage::Aggregate) {
+                targets.push(self.aggregate);
+            }
+            let to_plan = receives(Stage::Plan);
+            wake_plan |= to_plan && !matches!(o.event, Event::Progress(_));
+            if receives(Stage::Worker) {
+                match routing::addressee(&o.event) {
+                    Some(w) => targets.extend(self.workers.get(w as usize)),
+                    None => targets.extend(&self.workers),
+                }
+            }
+            targets.sort_unstable();
+            targets.dedup();
             let shared: Shared = Arc::new((
                 Message {
                     header: o.header,
                     event: o.event,
                 },
-                bytes,
+                o.bytes,
             ));
-            let receives = |stage| route.receivers.contains(&stage);
-            // Once into a shared inbox, whichever of its stages receive it.
-            let shared_inbox = self.aggregate.is_none() && receives(Stage::Aggregate);
-            if receives(Stage::Perturb) || shared_inbox {
-                perturb.push(shared.clone());
+            for &inbox in &targets {
+                mail[inbox].push(shared.clone());
             }
-            if receives(Stage::Aggregate) && !shared_inbox {
-                aggregate.push(shared.clone());
-            }
-            if receives(Stage::Plan) {
-                plan.push(shared.clone());
-            }
-            if receives(Stage::Worker) {
-                match addressee {
-                    Some(w) => {
-                        if let Some(inbox) = workers.get_mut(w as usize) {
-                            inbox.push(shared.clone());
-                        }
-                    }
-                    None => workers
-                        .iter_mut()
-                        .for_each(|inbox| inbox.push(shared.clone())),
-                }
+            if to_plan {
+                plan.push(shared);
             }
         }
-        let inboxes = std::iter::once((&self.perturb, perturb))
-            .chain(self.aggregate.iter().zip(std::iter::once(aggregate)))
-            .chain(std::iter::once((&self.plan, plan)))
-            .chain(self.workers.iter().zip(workers));
-        for (inbox, messages) in inboxes {
+        self.plan.put(plan, wake_plan);
+        for (inbox, messages) in self.inboxes.iter().zip(mail) {
             if !messages.is_empty() {
                 let _ = inbox.send(Mail::Messages(messages));
             }
@@ -188,10 +245,7 @@ impl Routes {
 
     /// Tells every stage thread to finish now.
     fn shutdown(&self) {
-        for inbox in std::iter::once(&self.perturb)
-            .chain(&self.aggregate)
-            .chain(&self.workers)
-        {
+        for inbox in &self.inboxes {
             let _ = inbox.send(Mail::Shutdown);
         }
     }
@@ -216,7 +270,7 @@ fn stage_loop(
     let outcome = run_stages(hosts, inbox, routes, &cancel, clock);
     if outcome.is_err() {
         // Not the cancel flag: that one means the user cancelled.
-        let _ = plan.send(Mail::Shutdown);
+        plan.shutdown();
     }
     outcome
 }
@@ -390,6 +444,69 @@ fn write_scene<M: StageMachine>(plan: &mut StageHost<M>, scene: &[u8]) -> Result
     Ok(())
 }
 
+/// Hands `messages` to the plan's host, in order, until the plan result
+/// comes (returned). Progress also goes to `on_progress`, and the
+/// aggregate's `Stop` to `stop`.
+fn take_plan_mail(
+    plan: &mut StageHost<Machine>,
+    messages: Vec<Shared>,
+    on_progress: &mut impl FnMut(&Progress),
+    stop: &mut Option<StopReason>,
+) -> Result<Option<PlanResult>, HostError> {
+    for shared in messages {
+        let (message, bytes) = &*shared;
+        match &message.event {
+            Event::Progress(p) => on_progress(p),
+            Event::Stop(s) if message.header.stage == Stage::Aggregate => *stop = Some(s.reason),
+            _ => {}
+        }
+        plan.deliver_message(message, bytes)?;
+        if let Some(r) = plan.machine().plan_result() {
+            return Ok(Some(r.clone()));
+        }
+    }
+    Ok(None)
+}
+
+/// Which thread runs which stage. The perturb stage runs on thread 0, with
+/// the lease clock.
+///
+/// A `fixed` run gives every stage its own thread, so that drawing, folding
+/// and evaluating overlap (one thread for perturb and aggregate made large
+/// fixed runs slower: a worker's request waited behind the fold of the
+/// results before it). An adaptive run synchronises at every round: its
+/// perturb and aggregate stages and worker 0 share thread 0, so that a
+/// round's last result, the decision and the next round's lease pass no
+/// thread hand-off when that worker has them, and every other worker has a
+/// thread of its own. With one worker the whole run is one thread: on
+/// `bench --adaptive in-process` it went from 3.2x to 3.7x faster than
+/// `fixed`, and putting only the perturb and aggregate stages together with
+/// each worker on its own thread was slower with two workers too.
+struct Layout {
+    threads: usize,
+    aggregate: usize,
+    workers: Vec<usize>,
+}
+
+impl Layout {
+    fn new(adaptive: bool, workers: u32) -> Layout {
+        let workers = workers.max(1) as usize;
+        if adaptive {
+            Layout {
+                threads: workers,
+                aggregate: 0,
+                workers: (0..workers).collect(),
+            }
+        } else {
+            Layout {
+                threads: 2 + workers,
+                aggregate: 1,
+                workers: (2..2 + workers).collect(),
+            }
+        }
+    }
+}
+
 /// Runs `request` through the four stages on threads; calls `on_progress`
 /// for every progress event.
 pub fn run_in_process(
@@ -401,29 +518,21 @@ pub fn run_in_process(
     let workers = config.workers.max(1);
     let run_dir = config.record_dir.as_ref().map(|d| d.join(&run_id));
 
-    // See `Routes`: an adaptive run's perturb and aggregate stages share a thread.
-    let share_thread = !request.params.policy.is_fixed();
-    let (perturb_tx, perturb_rx) = mpsc::channel();
-    let (aggregate_tx, aggregate_rx) = match share_thread {
-        true => (None, None),
-        false => {
-            let (tx, rx) = mpsc::channel();
-            (Some(tx), Some(rx))
-        }
-    };
-    let (plan_tx, plan_rx) = mpsc::channel::<Mail>();
-    let mut worker_rx = Vec::new();
-    let mut worker_tx = Vec::new();
-    for _ in 0..workers {
+    let layout = Layout::new(!request.params.policy.is_fixed(), workers);
+    let mut inboxes = Vec::new();
+    let mut receivers = Vec::new();
+    for _ in 0..layout.threads {
         let (tx, rx) = mpsc::channel();
-        worker_tx.push(tx);
-        worker_rx.push(rx);
+        inboxes.push(tx);
+        receivers.push(rx);
     }
+    let plan_inbox = Arc::new(PlanInbox::default());
     let routes = Routes {
-        perturb: perturb_tx,
-        aggregate: aggregate_tx,
-        workers: worker_tx,
-        plan: plan_tx,
+        inboxes,
+        perturb: 0,
+        aggregate: layout.aggregate,
+        workers: layout.workers.clone(),
+        plan: plan_inbox.clone(),
     };
 
     // Create every log before any thread starts, so a failure leaves nothing running.
@@ -439,11 +548,12 @@ pub fn run_in_process(
     };
     let mut plan = host(Stage::Plan, None)?;
     let mut contour = host(Stage::Contour, None)?;
-    let perturb = host(Stage::Perturb, None)?;
-    let aggregate = host(Stage::Aggregate, None)?;
-    let mut worker_hosts = Vec::new();
-    for w in 0..workers {
-        worker_hosts.push(host(Stage::Worker, Some(w))?);
+    let mut thread_hosts: Vec<Vec<StageHost<Machine>>> =
+        (0..layout.threads).map(|_| Vec::new()).collect();
+    thread_hosts[0].push(host(Stage::Perturb, None)?);
+    thread_hosts[layout.aggregate].push(host(Stage::Aggregate, None)?);
+    for (w, &thread) in (0..workers).zip(&layout.workers) {
+        thread_hosts[thread].push(host(Stage::Worker, Some(w))?);
     }
 
     let plan_fail = |source: HostError| RunError::Stage {
@@ -503,23 +613,30 @@ pub fn run_in_process(
     let result = thread::scope(
         |scope| -> Result<(PlanResult, Option<StopReason>), RunError> {
             let mut handles = Vec::new();
-            {
+            for (thread, (hosts, rx)) in thread_hosts.into_iter().zip(receivers).enumerate() {
                 let (r, s) = (routes.clone(), config.cancel.clone());
-                let clock = DriverInputs::new(&run_id, Stage::Perturb);
-                let mut hosts = vec![perturb];
-                match aggregate_rx {
-                    None => hosts.push(aggregate),
-                    Some(rx) => {
-                        let (r, s) = (routes.clone(), config.cancel.clone());
-                        handles
-                            .push(scope.spawn(move || stage_loop(vec![aggregate], rx, r, s, None)));
+                // The perturb stage's thread keeps the lease clock.
+                let clock = (thread == 0).then(|| DriverInputs::new(&run_id, Stage::Perturb));
+                // Named after its stages, for profilers and debuggers ("perturb+aggregate").
+                let name = hosts
+                    .iter()
+                    .map(|h| match h.machine().stage() {
+                        Stage::Worker => format!("worker{}", h.instance()),
+                        stage => stage.name().to_owned(),
+                    })
+                    .collect::<Vec<_>>()
+                    .join("+");
+                match thread::Builder::new()
+                    .name(name)
+                    .spawn_scoped(scope, move || stage_loop(hosts, rx, r, s, clock))
+                {
+                    Ok(handle) => handles.push(handle),
+                    Err(_) => {
+                        // The threads already started finish their logs and exit.
+                        routes.shutdown();
+                        return Err(RunError::Lost("a stage thread could not start"));
                     }
                 }
-                handles.push(scope.spawn(move || stage_loop(hosts, perturb_rx, r, s, Some(clock))));
-            }
-            for (host, rx) in worker_hosts.into_iter().zip(worker_rx) {
-                let (r, s) = (routes.clone(), config.cancel.clone());
-                handles.push(scope.spawn(move || stage_loop(vec![host], rx, r, s, None)));
             }
             // The plan process's own loop: progress and the result.
             let mut outcome = Err(RunError::Lost("aggregate"));
@@ -548,43 +665,24 @@ pub fn run_in_process(
                         .min(Duration::from_millis(100)),
                     None => Duration::from_millis(100),
                 };
-                match plan_rx.recv_timeout(wait) {
-                    Ok(Mail::Shutdown) => break,
-                    Ok(Mail::Messages(messages)) => {
-                        let mut settled = false;
-                        for shared in messages {
-                            let (message, bytes) = &*shared;
-                            if let Event::Progress(p) = &message.event {
-                                on_progress(p);
-                            }
-                            if let Event::Stop(s) = &message.event
-                                && message.header.stage == Stage::Aggregate
-                            {
-                                stop = Some(s.reason);
-                            }
-                            // A plan-stage error must still shut the stages down below:
-                            // the scope waits for every thread.
-                            if let Err(e) = plan.deliver_message(message, bytes) {
-                                outcome = Err(plan_fail(e));
-                                settled = true;
-                                break;
-                            }
-                            if let Some(r) = plan.machine().plan_result() {
-                                outcome = Ok(r.clone());
-                                settled = true;
-                                break;
-                            }
-                        }
-                        if settled {
-                            break;
-                        }
+                let (mail, woken) = plan_inbox.take(wait);
+                match take_plan_mail(&mut plan, mail, &mut on_progress, &mut stop) {
+                    Ok(None) => {}
+                    Ok(Some(r)) => {
+                        outcome = Ok(r);
+                        break;
                     }
-                    Err(RecvTimeoutError::Timeout) => {
-                        if handles.iter().all(|h| h.is_finished()) {
-                            break;
-                        }
+                    // A plan-stage error must still shut the stages down below:
+                    // the scope waits for every thread.
+                    Err(e) => {
+                        outcome = Err(plan_fail(e));
+                        break;
                     }
-                    Err(RecvTimeoutError::Disconnected) => break,
+                }
+                match woken {
+                    PlanWake::Shutdown => break,
+                    PlanWake::TimedOut if handles.iter().all(|h| h.is_finished()) => break,
+                    PlanWake::Mail | PlanWake::TimedOut => {}
                 }
                 if config.cancel.load(Ordering::Relaxed) {
                     outcome = Err(RunError::Cancelled);
