@@ -310,6 +310,39 @@ fn an_empty_or_absent_stage_log_is_damage_not_a_failure_or_success() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A worker process still starting when a run ends is stopped before it logs anything
+/// (seen with 2 worker processes on a loaded machine). If the complete perturb and
+/// aggregate logs hold no message from it, it took no part and its missing log is not
+/// damage; a worker they heard from, or any worker when they are incomplete, stays
+/// expected.
+#[test]
+fn only_a_worker_no_stage_heard_from_may_have_no_log() {
+    use pushgrasp_events::Stage;
+    let dir = temp_dir("idle");
+    let run = record(&dir, "audit-idle");
+    let mut recording = pushgrasp_pipeline::replay::load_run(&run).unwrap();
+    recording.stages.retain(|s| s.label() != "worker-1");
+    assert_eq!(recording.absent_stages(), ["worker-1"]);
+    assert!(recording.idle_workers().is_empty());
+
+    let from_worker_1 =
+        |m: &pushgrasp_events::Message| m.header.stage == Stage::Worker && m.header.instance == 1;
+    for s in &mut recording.stages {
+        s.entries.retain(|e| !from_worker_1(&e.message));
+    }
+    assert_eq!(recording.idle_workers(), [1]);
+    assert!(recording.absent_stages().is_empty());
+
+    let perturb = recording
+        .stages
+        .iter_mut()
+        .find(|s| s.stage == Stage::Perturb);
+    perturb.unwrap().complete = false;
+    assert!(recording.idle_workers().is_empty());
+    assert_eq!(recording.absent_stages(), ["worker-1"]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// Since protocol 3 the object model is held in full by `contour.mcap` alone, and the
 /// other stages log a reference to it. Without that file every stage that received the
 /// model is damaged (exit 5), named, with the reference it cannot resolve; with the file

@@ -108,6 +108,12 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
                 };
                 println!("{:<12} {status}{extra}", s.stage);
             }
+            for w in &report.idle_workers {
+                println!(
+                    "{:<12} took no part: no log, and no stage heard from it",
+                    format!("worker-{w}")
+                );
+            }
             for m in &report.missing {
                 println!("missing: {m}");
             }

@@ -177,12 +177,55 @@ impl RunRecording {
             .iter()
             .map(|s| s.to_string())
             .collect();
-        expected.extend((0..info.workers).map(|i| format!("worker-{i}")));
+        let idle = self.idle_workers();
+        expected.extend(
+            (0..info.workers)
+                .filter(|i| !idle.contains(i))
+                .map(|i| format!("worker-{i}")),
+        );
         let present: std::collections::BTreeSet<String> =
             self.stages.iter().map(StageRecording::label).collect();
         expected
             .into_iter()
             .filter(|label| !present.contains(label))
+            .collect()
+    }
+
+    /// Workers without a log that provably took no part in the run: the
+    /// perturb and aggregate logs are complete and undamaged and hold no
+    /// message from them (every worker's first message is a work request
+    /// to the perturb stage). A worker process that was still starting when
+    /// the run ended is stopped before it writes anything; nothing of the run
+    /// depends on it, so its missing log is no damage.
+    pub fn idle_workers(&self) -> Vec<u32> {
+        let Some(info) = self.run_info() else {
+            return Vec::new();
+        };
+        let witnesses: Vec<&StageRecording> = self
+            .stages
+            .iter()
+            .filter(|s| matches!(s.stage, Stage::Perturb | Stage::Aggregate))
+            .collect();
+        let witnessed = witnesses.len() == 2
+            && witnesses
+                .iter()
+                .all(|s| s.complete && s.damage.is_none() && s.undecodable == 0);
+        if !witnessed {
+            return Vec::new();
+        }
+        (0..info.workers)
+            .filter(|&i| {
+                let logged = self
+                    .stages
+                    .iter()
+                    .any(|s| s.stage == Stage::Worker && s.instance == Some(i));
+                let heard = witnesses.iter().any(|s| {
+                    s.entries.iter().any(|e| {
+                        e.message.header.stage == Stage::Worker && e.message.header.instance == i
+                    })
+                });
+                !logged && !heard
+            })
             .collect()
     }
 
@@ -604,6 +647,9 @@ pub struct VerifyReport {
     pub damaged: Vec<String>,
     /// What the run is missing (damaged logs, no plan result, ...).
     pub missing: Vec<String>,
+    /// Workers that took no part in the run and left no log
+    /// ([`RunRecording::idle_workers`]); not damage.
+    pub idle_workers: Vec<u32>,
 }
 
 impl VerifyReport {
@@ -959,6 +1005,7 @@ pub fn verify(run: &RunRecording) -> Result<VerifyReport, ReplayError> {
         stages,
         damaged,
         missing: missing(run),
+        idle_workers: run.idle_workers(),
     })
 }
 
