@@ -613,9 +613,11 @@ mod tests {
 
     #[test]
     fn config_roundtrip_through_env_vars() {
+        // Its own root, removed at the end: the config creates it.
+        let root = std::env::temp_dir().join(format!("pgroot-{}", std::process::id()));
         let cfg = IpcConfig::unique()
             .with_workers(7)
-            .with_root("/tmp/pgroot")
+            .with_root(&root)
             .with_backpressure(Duration::from_millis(123));
         let vars = cfg.to_env();
         assert!(vars.iter().any(|(k, v)| *k == env::WORKERS && v == "7"));
@@ -624,7 +626,11 @@ mod tests {
             ic.global.prefix.as_bytes(),
             cfg.prefix().as_str().as_bytes()
         );
-        assert_eq!(ic.global.root_path().as_bytes(), b"/tmp/pgroot/");
+        assert_eq!(
+            ic.global.root_path().as_bytes(),
+            format!("{}/", root.display()).as_bytes()
+        );
+        std::fs::remove_dir(&root).unwrap();
         assert_eq!(ic.defaults.request_response.max_clients, 16);
         let uid = nix::unistd::geteuid();
         assert_eq!(
