@@ -474,14 +474,16 @@ fn take_plan_mail(
 /// and evaluating overlap (one thread for perturb and aggregate made large
 /// fixed runs slower: a worker's request waited behind the fold of the
 /// results before it). Its aggregate thread starts first: started after the
-/// perturb thread, fixed runs with two workers took 10-15% longer. An adaptive run synchronises at every round: its
-/// perturb and aggregate stages and worker 0 share thread 0, so that a
-/// round's last result, the decision and the next round's lease pass no
-/// thread hand-off when that worker has them, and every other worker has a
-/// thread of its own. With one worker the whole run is one thread: on
-/// `bench --adaptive in-process` it went from 3.2x to 3.7x faster than
-/// `fixed`, and putting only the perturb and aggregate stages together with
-/// each worker on its own thread was slower with two workers too.
+/// perturb thread, fixed runs with two workers took 10-15% longer.
+///
+/// An adaptive run synchronises at every round. Its perturb and aggregate
+/// stages and worker 0 share thread 0, so that a round's last result, the
+/// decision and the next round's lease pass no thread hand-off when that
+/// worker has them; every other worker has a thread of its own. With one
+/// worker the whole run is one thread: on `bench --adaptive in-process` it
+/// went from 3.2x to 3.7x faster than `fixed`. Perturb and aggregate alone
+/// on thread 0, with every worker on a thread of its own, was slower with
+/// two workers as well.
 struct Layout {
     threads: usize,
     perturb: usize,
