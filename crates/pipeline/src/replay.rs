@@ -213,19 +213,20 @@ impl RunRecording {
         if !witnessed {
             return Vec::new();
         }
+        let heard: std::collections::BTreeSet<u32> = witnesses
+            .iter()
+            .flat_map(|s| s.entries.iter().map(|e| &e.message.header))
+            .filter(|h| h.stage == Stage::Worker)
+            .map(|h| h.instance)
+            .collect();
+        let logged: std::collections::BTreeSet<u32> = self
+            .stages
+            .iter()
+            .filter(|s| s.stage == Stage::Worker)
+            .filter_map(|s| s.instance)
+            .collect();
         (0..info.workers)
-            .filter(|&i| {
-                let logged = self
-                    .stages
-                    .iter()
-                    .any(|s| s.stage == Stage::Worker && s.instance == Some(i));
-                let heard = witnesses.iter().any(|s| {
-                    s.entries.iter().any(|e| {
-                        e.message.header.stage == Stage::Worker && e.message.header.instance == i
-                    })
-                });
-                !logged && !heard
-            })
+            .filter(|i| !logged.contains(i) && !heard.contains(i))
             .collect()
     }
 

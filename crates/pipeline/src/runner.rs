@@ -474,7 +474,7 @@ fn take_plan_mail(
 /// and evaluating overlap (one thread for perturb and aggregate made large
 /// fixed runs slower: a worker's request waited behind the fold of the
 /// results before it). Its aggregate thread starts first: started after the
-/// perturb thread, fixed runs with two workers took 10-15% longer.
+/// perturb thread, fixed runs with two workers took 4-19% longer.
 ///
 /// An adaptive run synchronises at every round. Its perturb and aggregate
 /// stages and worker 0 share thread 0, so that a round's last result, the
