@@ -234,21 +234,25 @@ pub fn perturb_attempt_unless(
     mut abandon: impl FnMut(&[Point]) -> bool,
 ) -> Option<Perturbation> {
     let mut rng = perturbation_attempt_rng(seed, k, attempt);
-    let mut draw = |sigma: f64| -> (Vector, f64) {
+    let mut draw = |sigma: f64, normalisation: f64| -> (Vector, f64) {
         let z = Vector::new(rng.sample(StandardNormal), rng.sample(StandardNormal));
-        (z * sigma, log_density_2d(z, sigma))
+        (z * sigma, log_density_2d(z, sigma, normalisation))
     };
+    let vertex_normalisation = log_normalisation_2d(uncertainty.sigma_vertex);
     let mut log_density = 0.0;
     let mut perturbed = Vec::with_capacity(vertices.len());
     for v in vertices {
-        let (offset, ld) = draw(uncertainty.sigma_vertex);
+        let (offset, ld) = draw(uncertainty.sigma_vertex, vertex_normalisation);
         log_density += ld;
         perturbed.push(v + offset);
         if abandon(&perturbed) {
             return None;
         }
     }
-    let (offset, ld) = draw(uncertainty.sigma_com);
+    let (offset, ld) = draw(
+        uncertainty.sigma_com,
+        log_normalisation_2d(uncertainty.sigma_com),
+    );
     log_density += ld;
     Some(Perturbation {
         index: k,
@@ -259,14 +263,21 @@ pub fn perturb_attempt_unless(
     })
 }
 
-/// Log density of an isotropic 2D Gaussian offset `z * sigma` (z standard normal).
-/// A zero sigma is a point mass and contributes nothing.
-fn log_density_2d(z: Vector, sigma: f64) -> f64 {
+/// Log density of an isotropic 2D Gaussian offset `z * sigma` (z standard
+/// normal), given `normalisation = log_normalisation_2d(sigma)` (the same for
+/// every vertex of a draw, so computed once). A zero sigma is a point mass and
+/// contributes nothing.
+fn log_density_2d(z: Vector, sigma: f64, normalisation: f64) -> f64 {
     if sigma > 0.0 {
-        -0.5 * z.norm_squared() - (2.0 * std::f64::consts::PI * sigma * sigma).ln()
+        -0.5 * z.norm_squared() - normalisation
     } else {
         0.0
     }
+}
+
+/// `ln(2 pi sigma^2)`, the normalising term of [`log_density_2d`].
+fn log_normalisation_2d(sigma: f64) -> f64 {
+    (2.0 * std::f64::consts::PI * sigma * sigma).ln()
 }
 
 #[cfg(test)]

@@ -6,8 +6,9 @@ use proptest::prelude::*;
 use pushgrasp_core::geometry::{first_self_intersection, point_segment_distance};
 use pushgrasp_core::mechanics::{Outcome, Scratch, Verdict, evaluate_reference, evaluate_shape};
 use pushgrasp_core::{
-    Approach, ObjectModel, Part, PlanParams, Point, Polygon, PushParams, SigmaSpec, StopRule,
-    Uncertainty, approach_angles, explain, filter_polygon, generate_candidates, perturb, plan,
+    Approach, CandidateSet, ObjectModel, Part, PlanParams, Point, Polygon, PushParams, SigmaSpec,
+    StopRule, Uncertainty, approach_angles, explain, filter_polygon, generate_candidates, perturb,
+    plan,
 };
 
 /// A random star-shaped (hence simple) polygon of radius about 200.
@@ -67,6 +68,37 @@ proptest! {
             evaluate_shape(&candidates, &part, &params, &mut scratch, &mut fast);
             let reference = evaluate_reference(&candidates, &part, &params);
             prop_assert_eq!(fast, reference);
+        }
+    }
+
+    /// Subsets as adaptive rounds leave them (most approach directions with
+    /// one grasp, most aligned edges with a few), where the evaluation scans
+    /// without stored projections and judges jaw 2 without an edge frame,
+    /// change no verdict either.
+    #[test]
+    fn sparse_subsets_match_reference(
+        polygon in star_polygon(),
+        com_offset in (-30.0..30.0f64, -30.0..30.0f64),
+        width in 0.05..0.6f64,
+        friction in 0.2..1.5f64,
+        rho in 1.0..6.0f64,
+        sigma in 0.0..12.0f64,
+        step in 1usize..12,
+        seed in any::<u64>(),
+    ) {
+        let com = polygon.centroid() + pushgrasp_core::Vector::new(com_offset.0, com_offset.1);
+        let all = generate_candidates(&polygon, &polygon, rho, &approach_angles(5, 15f64.to_radians()));
+        let grasps: Vec<_> = all.grasps().iter().copied().skip(seed as usize % step).step_by(step).collect();
+        let subset = CandidateSet::from_parts(grasps, all.contact_points(), all.occluded());
+        let params = push_params(&polygon, width, friction);
+        let uncertainty = Uncertainty { sigma_vertex: sigma, sigma_com: 2.0 * sigma };
+        let mut scratch = Scratch::default();
+        for k in 0..4 {
+            let shape = perturb(polygon.vertices(), com, &uncertainty, seed, k);
+            let part = Part::new(shape.vertices, shape.center_of_mass);
+            let mut fast = vec![Outcome::failed(Verdict::InvalidShape); subset.len()];
+            evaluate_shape(&subset, &part, &params, &mut scratch, &mut fast);
+            prop_assert_eq!(fast, evaluate_reference(&subset, &part, &params));
         }
     }
 

@@ -245,19 +245,11 @@ fn height_at(a: (f64, f64), b: (f64, f64), x: f64) -> f64 {
     a.1 + (b.1 - a.1) * (x - a.0) / (b.0 - a.0)
 }
 
-/// Frames that serve at most this many verdicts are scanned edge by edge
-/// instead of having their edges sorted first: sorting the edges of a small
-/// outline costs more than a few full scans. (An adaptive round evaluates a
-/// few grasps per aligned edge; a fixed run usually many.)
-const UNSORTED_UP_TO_VERDICTS: usize = 3;
-
 /// Reusable buffers for [`closure_verdict`], tied to one [`EdgeFrame`].
 #[derive(Debug, Default)]
 pub struct ClosureScratch {
-    /// Edges with their key `max(y[i], y[i + 1])`, by descending key when
-    /// `sorted`, otherwise in edge order.
+    /// Edges with their key `max(y[i], y[i + 1])`, by descending key.
     order: Vec<(f64, u32)>,
-    sorted: bool,
     /// Allowance for the rounding of a crossing's height (see [`closure_verdict`]).
     margin: f64,
     seen: Vec<(f64, JawTwoFeature)>,
@@ -265,9 +257,9 @@ pub struct ClosureScratch {
 }
 
 impl ClosureScratch {
-    /// Prepares the edge order of `frame` for `verdicts` calls of
-    /// [`closure_verdict`]; call once per frame, before them.
-    pub fn prepare(&mut self, frame: &EdgeFrame, verdicts: usize) {
+    /// Prepares the edge order of `frame` for calls of [`closure_verdict`];
+    /// call once per frame, before them.
+    pub fn prepare(&mut self, frame: &EdgeFrame) {
         let xy = &frame.xy;
         let n = xy.len();
         self.order.clear();
@@ -275,11 +267,8 @@ impl ClosureScratch {
             let j = if i + 1 == n { 0 } else { i + 1 };
             (xy[i].1.max(xy[j].1), i as u32)
         }));
-        self.sorted = verdicts > UNSORTED_UP_TO_VERDICTS;
-        if self.sorted {
-            // Ties may come in any order: the search only relies on the keys descending.
-            self.order.sort_unstable_by(|a, b| b.0.total_cmp(&a.0));
-        }
+        // Ties may come in any order: the search only relies on the keys descending.
+        self.order.sort_unstable_by(|a, b| b.0.total_cmp(&a.0));
         let scale = xy.iter().fold(0.0f64, |m, p| m.max(p.1.abs()));
         // A crossing's height is within a few units in the last place of its
         // end points' heights; this is many orders of magnitude more.
@@ -307,19 +296,14 @@ pub fn closure_verdict(
     let n = xy.len();
     let ClosureScratch {
         order,
-        sorted,
         margin,
         seen,
         on_edges,
     } = scratch;
     seen.clear();
     let mut top = f64::NEG_INFINITY;
-    // Unsorted, every edge is visited: the features the sorted scan stops
-    // before lie below `top - tolerance` (the margin covers the rounding of
-    // a crossing), so neither `top` nor the features judged differ, and the
-    // verdict does not depend on the order in which they were seen.
     for &(key, edge) in order.iter() {
-        if *sorted && key < top - tolerance - *margin {
+        if key < top - tolerance - *margin {
             break;
         }
         let i = edge as usize;
@@ -346,6 +330,73 @@ pub fn closure_verdict(
         on_edges,
         |edge| frame.normal_y[edge],
     )
+}
+
+/// Aligned edges that serve at most this many verdicts are judged by
+/// [`closure_verdict_frameless`] instead of through an [`EdgeFrame`]:
+/// transforming every vertex and sorting the edges for a frame costs more
+/// than a few scans that transform only what they need. (An adaptive round
+/// evaluates a few grasps per aligned edge; a fixed run usually many.)
+pub const FRAMELESS_UP_TO_VERDICTS: usize = 3;
+
+/// [`closure_verdict`] without an [`EdgeFrame`], for an aligned edge that
+/// serves a few verdicts only: each vertex's position along edge `edge` is
+/// computed as the scan reaches it, and its height only for edges that reach
+/// into jaw 1's span, both with exactly the arithmetic of [`EdgeFrame::new`].
+/// An edge whose two ends lie beyond the same end of the span has no vertex in
+/// it and crosses neither of its sides (the tests of the full scan on those
+/// very positions all fail), so skipping it changes neither `top` nor the
+/// features judged. Every other edge is visited: the features the sorted
+/// scan of [`closure_verdict`] stops before lie below `top - tolerance` (its
+/// margin covers the rounding of a crossing), so the two find the same top
+/// and judge the same features, and the verdict does not depend on the order
+/// in which they were seen.
+pub fn closure_verdict_frameless(
+    part: &Part,
+    edge: usize,
+    push: &PushGeometry,
+    friction: f64,
+    tolerance: f64,
+    scratch: &mut ClosureScratch,
+) -> Result<(), ClosureFailure> {
+    let (lo, hi) = push.jaw_span;
+    let (span_min, span_max) = (lo.min(hi), lo.max(hi));
+    let e = part.edges()[edge];
+    let (origin, tangent, normal) = (e.start, e.tangent, e.inward_normal);
+    let verts = part.vertices();
+    let n = verts.len();
+    let x_of = |i: usize| (verts[i] - origin).dot(&tangent);
+    let y_of = |i: usize| (verts[i] - origin).dot(&normal);
+    let ClosureScratch { seen, on_edges, .. } = scratch;
+    seen.clear();
+    let mut top = f64::NEG_INFINITY;
+    if n > 0 {
+        let first_x = x_of(0);
+        let mut xa = first_x;
+        for i in 0..n {
+            let j = if i + 1 == n { 0 } else { i + 1 };
+            let xb = if j == 0 { first_x } else { x_of(j) };
+            let beside = (xa < span_min && xb < span_min) || (xa > span_max && xb > span_max);
+            if !beside {
+                let (a, b) = ((xa, y_of(i)), (xb, y_of(j)));
+                if a.0 >= lo && a.0 <= hi {
+                    top = top.max(a.1);
+                    seen.push((a.1, JawTwoFeature::Vertex { vertex: i, x: a.0 }));
+                }
+                for side in [lo, hi] {
+                    if (a.0 - side) * (b.0 - side) < 0.0 {
+                        let h = height_at(a, b, side);
+                        top = top.max(h);
+                        seen.push((h, JawTwoFeature::JawEnd { edge: i, x: side }));
+                    }
+                }
+            }
+            xa = xb;
+        }
+    }
+    judge_features(seen, top, part, push, friction, tolerance, on_edges, |f| {
+        part.edges()[f].inward_normal.dot(&normal)
+    })
 }
 
 /// The verdict from jaw 2's features `seen` and their top height `top`

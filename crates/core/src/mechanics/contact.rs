@@ -312,6 +312,11 @@ pub fn first_contact_ordered(
 /// covers the rounding of a crossing), so the features within it, and with
 /// them the contact, are the same. For one candidate this costs less than
 /// projecting every vertex into buffers and ordering the edges.
+///
+/// Lateral offsets come first: an edge whose two ends both lie beyond the
+/// same side of the strip has no vertex in it and crosses neither side (the
+/// tests of [`edge_features`] on those very offsets all fail), so its
+/// travels are never computed.
 #[allow(clippy::too_many_arguments)]
 pub fn first_contact_scan(
     part: &Part,
@@ -325,30 +330,24 @@ pub fn first_contact_scan(
 ) -> Result<FirstContact, ContactFailure> {
     let (u, l) = (approach.direction, lateral);
     let verts = part.vertices();
+    let n = verts.len();
     let hw = half_width;
     let s_of = |i: usize| verts[i].coords.dot(&u);
     let lat_of = |i: usize| verts[i].coords.dot(&l);
     seen.clear();
     let mut best = f64::INFINITY;
-    if let Some(first) = verts.first() {
-        let (first_s, first_lat) = (first.coords.dot(&u), first.coords.dot(&l));
-        let (mut si, mut li) = (first_s, first_lat);
-        for i in 0..verts.len() {
-            let (sj, lj) = match verts.get(i + 1) {
-                Some(v) => (v.coords.dot(&u), v.coords.dot(&l)),
-                None => (first_s, first_lat),
-            };
-            edge_features(
-                i,
-                si - s0,
-                sj - s0,
-                li - lat0,
-                lj - lat0,
-                hw,
-                &mut best,
-                seen,
-            );
-            (si, li) = (sj, lj);
+    if n > 0 {
+        let first_la = lat_of(0) - lat0;
+        let mut la = first_la;
+        for i in 0..n {
+            let j = if i + 1 == n { 0 } else { i + 1 };
+            let lb = if j == 0 { first_la } else { lat_of(j) - lat0 };
+            let beside = (la > hw && lb > hw) || (la < -hw && lb < -hw);
+            if !beside {
+                let (sa, sb) = (s_of(i) - s0, s_of(j) - s0);
+                edge_features(i, sa, sb, la, lb, hw, &mut best, seen);
+            }
+            la = lb;
         }
     }
     contact_within_tolerance(

@@ -17,7 +17,7 @@ pub mod push;
 use crate::candidates::CandidateSet;
 use closure::{
     ClosureFailure, ClosureScratch, EdgeFrame, close_jaw_two, closure_verdict,
-    closure_verdict_indexed,
+    closure_verdict_frameless, closure_verdict_indexed,
 };
 use contact::{
     Approach, ContactFailure, FirstContact, first_contact, first_contact_indexed,
@@ -409,6 +409,26 @@ pub fn evaluate_shape(
             }
             continue;
         }
+        if same_edge.len() <= closure::FRAMELESS_UP_TO_VERDICTS {
+            for &(edge, index, slot) in same_edge {
+                let verdict = match closure_verdict_frameless(
+                    part,
+                    edge as usize,
+                    &geometries[slot as usize],
+                    params.friction,
+                    params.tolerance,
+                    closure,
+                ) {
+                    Ok(()) => Verdict::ForceClosure,
+                    Err(f) => f.into(),
+                };
+                out[index as usize] = Outcome {
+                    verdict,
+                    aligned_edge: edge_code(edge as usize),
+                };
+            }
+            continue;
+        }
         let frame = match frame {
             Some(f) => {
                 f.rebuild(part, edge);
@@ -416,7 +436,7 @@ pub fn evaluate_shape(
             }
             None => frame.insert(EdgeFrame::new(part, edge)),
         };
-        closure.prepare(frame, same_edge.len());
+        closure.prepare(frame);
         for &(edge, index, slot) in same_edge {
             let geometry = &geometries[slot as usize];
             let verdict = match closure_verdict(

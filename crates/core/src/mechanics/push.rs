@@ -236,24 +236,8 @@ impl PushGeometry {
         }
         let e = part.edges()[self.edge];
         let (t, n) = (e.tangent, e.inward_normal);
-        // The half of the jaw over the edge: offsets lambda from the pivot along
-        // the edge in [lo - d, 0] when phi > 0, [0, hi - d] when phi < 0.
-        let (radius, from, to) = if phi > 0.0 {
-            let (s, c) = phi.sin_cos();
-            (self.d - self.jaw_span.0, (-1.0, 0.0), (-c, -s))
-        } else {
-            let (s, c) = phi.sin_cos();
-            (self.jaw_span.1 - self.d, (c, s), (1.0, 0.0))
-        };
-        if radius <= tolerance {
-            return None;
-        }
-        let sector = Sector {
-            from,
-            to,
-            radius: radius - tolerance,
-            margin: tolerance,
-        };
+        let sector = Sector::swept(phi, self.d, self.jaw_span, tolerance)?;
+        let (from, to) = (sector.from, sector.to);
         let skip: [usize; 2] = match contact.kind {
             ContactKind::Vertex { vertex } => [part.edge_before(vertex), vertex],
             _ => [self.edge, self.edge],
@@ -287,13 +271,19 @@ impl PushGeometry {
                 },
             );
         }
-        let mut prev = local(verts[0]);
+        // Only edges that reach into the sector's box can meet it, so the
+        // others are passed over without their local coordinates.
+        let bounds =
+            (phi.abs() < std::f64::consts::FRAC_PI_2).then(|| sector.world_box(self.pivot, t, n));
         for i in 0..count {
-            let next = local(verts[(i + 1) % count]);
-            if !skip.contains(&i) && sector.meets_segment(prev, next) {
+            let j = if i + 1 == count { 0 } else { i + 1 };
+            let (a, b) = (verts[i], verts[j]);
+            if bounds.is_some_and(|bounds| bounds.excludes_segment(a, b)) || skip.contains(&i) {
+                continue;
+            }
+            if sector.meets_segment(local(a), local(b)) {
                 return Some(i);
             }
-            prev = next;
         }
         None
     }
@@ -355,6 +345,60 @@ struct Sector {
 }
 
 impl Sector {
+    /// The sector the turning half of jaw 1 sweeps about the pivot, in the
+    /// aligning edge's frame, for contact angle `phi` (not 0), contact
+    /// position `d` and jaw span `jaw_span` along the edge; `None` when that
+    /// half is no longer than the tolerance. The half over the edge spans
+    /// offsets from the pivot along the edge in `[lo - d, 0]` when `phi > 0`,
+    /// `[0, hi - d]` when `phi < 0`.
+    fn swept(phi: f64, d: f64, jaw_span: (f64, f64), tolerance: f64) -> Option<Sector> {
+        let (s, c) = phi.sin_cos();
+        let (radius, from, to) = if phi > 0.0 {
+            (d - jaw_span.0, (-1.0, 0.0), (-c, -s))
+        } else {
+            (jaw_span.1 - d, (c, s), (1.0, 0.0))
+        };
+        (radius > tolerance).then_some(Sector {
+            from,
+            to,
+            radius: radius - tolerance,
+            margin: tolerance,
+        })
+    }
+
+    /// A world-axis box that holds the sector when its local coordinates are
+    /// taken from `pivot` along `t` and `n` (orthonormal, as an edge's tangent
+    /// and inward normal): the box of the apex, the arc's two ends and the
+    /// arc's points furthest along each axis the arc passes, grown by far more
+    /// than the rounding of those local coordinates, so that a segment apart
+    /// from it cannot be found to meet the sector. For sectors of less than a
+    /// half turn.
+    fn world_box(&self, pivot: Point, t: Vector, n: Vector) -> WorldBox {
+        let world = |d: (f64, f64)| t * d.0 + n * d.1;
+        let (from, to) = (world(self.from), world(self.to));
+        let radius = self.radius.max(0.0);
+        let mut bounds = WorldBox {
+            min: pivot,
+            max: pivot,
+        };
+        bounds.include(pivot + from * radius);
+        bounds.include(pivot + to * radius);
+        for axis in [
+            Vector::new(1.0, 0.0),
+            Vector::new(0.0, 1.0),
+            Vector::new(-1.0, 0.0),
+            Vector::new(0.0, -1.0),
+        ] {
+            if cross(from, axis) >= 0.0 && cross(axis, to) >= 0.0 {
+                bounds.include(pivot + axis * radius);
+            }
+        }
+        let allowance = self.margin + 1e-9 * (radius + pivot.x.abs() + pivot.y.abs());
+        bounds.min -= Vector::new(allowance, allowance);
+        bounds.max += Vector::new(allowance, allowance);
+        bounds
+    }
+
     /// Whether the segment `[p, q]` meets the sector.
     fn meets_segment(&self, p: (f64, f64), q: (f64, f64)) -> bool {
         let (mut lo, mut hi) = (0.0f64, 1.0f64);
@@ -392,6 +436,29 @@ impl Sector {
     }
 }
 
+/// An axis-aligned box in world coordinates.
+#[derive(Debug, Clone, Copy)]
+struct WorldBox {
+    min: Point,
+    max: Point,
+}
+
+impl WorldBox {
+    fn include(&mut self, p: Point) {
+        self.min = Point::new(self.min.x.min(p.x), self.min.y.min(p.y));
+        self.max = Point::new(self.max.x.max(p.x), self.max.y.max(p.y));
+    }
+
+    /// Whether the segment `[a, b]` lies wholly outside the box.
+    #[inline(always)]
+    fn excludes_segment(&self, a: Point, b: Point) -> bool {
+        a.x.max(b.x) < self.min.x
+            || a.x.min(b.x) > self.max.x
+            || a.y.max(b.y) < self.min.y
+            || a.y.min(b.y) > self.max.y
+    }
+}
+
 /// Restricts `[lo, hi]` to where the linear function from `fp` (at 0) to `fq`
 /// (at 1) is non-negative. Returns false when nothing is left.
 fn clip_linear(fp: f64, fq: f64, lo: &mut f64, hi: &mut f64) -> bool {
@@ -409,6 +476,39 @@ fn clip_linear(fp: f64, fq: f64, lo: &mut f64, hi: &mut f64) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(2000))]
+
+        /// The obstruction scan passes over segments apart from the sector's
+        /// world box: none of them is found to meet the sector.
+        #[test]
+        fn segments_apart_from_the_world_box_never_meet_the_sector(
+            pivot in (-1e3..1e3f64, -1e3..1e3f64),
+            edge_angle in -3.2..3.2f64,
+            phi in prop_oneof![-1.57..-1e-6f64, 1e-6..1.57f64],
+            half in 1e-3..100.0f64,
+            ends in ((-1.6..1.6f64, -1.6..1.6f64), (-1.6..1.6f64, -1.6..1.6f64)),
+        ) {
+            let tolerance = 1e-7;
+            let d = 10.0;
+            let span = if phi > 0.0 { (d - half, d + 1.0) } else { (d - 1.0, d + half) };
+            let Some(sector) = Sector::swept(phi, d, span, tolerance) else { return Ok(()) };
+            let t = Vector::new(edge_angle.cos(), edge_angle.sin());
+            let n = crate::geometry::perp(t);
+            let pivot = Point::new(pivot.0, pivot.1);
+            let world = |p: (f64, f64)| pivot + (t * p.0 + n * p.1) * half;
+            let (a, b) = (world(ends.0), world(ends.1));
+            let local = |v: Point| {
+                let w = v - pivot;
+                (w.dot(&t), w.dot(&n))
+            };
+            if sector.meets_segment(local(a), local(b)) {
+                prop_assert!(!sector.world_box(pivot, t, n).excludes_segment(a, b));
+            }
+        }
+    }
 
     #[test]
     fn sector_meets_a_segment_crossing_it() {
