@@ -10,6 +10,12 @@ mod run;
 
 use clap::{Parser, Subcommand};
 
+/// mimalloc instead of the system allocator: a run's messages and results
+/// are many short-lived buffers, and glibc's malloc and free were about a
+/// sixth of the instructions of an adaptive in-process run.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// `--version`: the package version and the git commit of the build (the
 /// same commit every log's run_info records; `unknown` outside a checkout).
 const VERSION: &str = concat!(

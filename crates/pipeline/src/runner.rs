@@ -291,10 +291,16 @@ fn deliver(
             continue;
         }
         let stage = machine.stage().name();
-        out.extend(
-            host.deliver_message(message, bytes)
-                .map_err(|source| RunError::Stage { stage, source })?,
-        );
+        let sent = host
+            .deliver_message(message, bytes)
+            .map_err(|source| RunError::Stage { stage, source })?;
+        // Most turns deliver one message to one stage: take its buffer
+        // instead of copying every message into a new one.
+        if out.is_empty() {
+            *out = sent;
+        } else {
+            out.extend(sent);
+        }
     }
     Ok(())
 }

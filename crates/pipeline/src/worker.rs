@@ -92,52 +92,54 @@ impl BatchContext<'_> {
     /// The results of perturbations `range` of the batch, in order.
     fn evaluate(&self, range: std::ops::Range<usize>, scratch: &mut Scratch) -> Vec<Event> {
         let batch = self.batch;
-        range
-            .map(|j| {
-                // The time of what the worker does for `k`: its draw, when it draws.
-                let start = Instant::now();
-                let drawn;
-                let (perturbation, validity) = if self.draws {
-                    drawn = self
-                        .model
-                        .perturbation_with_validity(batch.k_start + j as u64);
-                    (&drawn.0, drawn.1)
-                } else {
-                    let perturbation = &batch.perturbations[j];
-                    let validity = self
-                        .known
-                        .and_then(|v| v.get(j).copied())
-                        .unwrap_or_else(|| shape_validity(&perturbation.vertices));
-                    (perturbation, validity)
-                };
-                let evaluation = match (&batch.grasps, self.subset) {
-                    (Some(_), Some(subset)) => {
-                        subset.evaluate_known(self.model, perturbation, validity, scratch)
-                    }
-                    _ => self.model.evaluate_known(perturbation, validity, scratch),
-                };
-                let eval_ns = start.elapsed().as_nanos() as u64;
-                let (verdicts, aligned_edges) = EvalResult::encode_outcomes(&evaluation.outcomes);
-                Event::EvalResult(EvalResult {
-                    model_id: self.model_id.to_string(),
-                    lease: batch.lease,
-                    attempt: batch.attempt,
-                    worker: self.instance,
-                    k: evaluation.k,
-                    validity: evaluation.validity,
-                    log_density: evaluation.log_density,
-                    redraws: evaluation.redraws,
-                    grasps: batch
-                        .grasps
-                        .as_ref()
-                        .and(self.subset)
-                        .map(|s| s.indices().to_vec()),
-                    verdicts,
-                    aligned_edges,
-                    eval_ns,
-                })
+        // Room for the work request the batch's last share ends with, so
+        // that push does not copy every result into a larger buffer.
+        let mut events = Vec::with_capacity(range.len() + 1);
+        events.extend(range.map(|j| {
+            // The time of what the worker does for `k`: its draw, when it draws.
+            let start = Instant::now();
+            let drawn;
+            let (perturbation, validity) = if self.draws {
+                drawn = self
+                    .model
+                    .perturbation_with_validity(batch.k_start + j as u64);
+                (&drawn.0, drawn.1)
+            } else {
+                let perturbation = &batch.perturbations[j];
+                let validity = self
+                    .known
+                    .and_then(|v| v.get(j).copied())
+                    .unwrap_or_else(|| shape_validity(&perturbation.vertices));
+                (perturbation, validity)
+            };
+            let evaluation = match (&batch.grasps, self.subset) {
+                (Some(_), Some(subset)) => {
+                    subset.evaluate_known(self.model, perturbation, validity, scratch)
+                }
+                _ => self.model.evaluate_known(perturbation, validity, scratch),
+            };
+            let eval_ns = start.elapsed().as_nanos() as u64;
+            let (verdicts, aligned_edges) = EvalResult::encode_outcomes(&evaluation.outcomes);
+            Event::EvalResult(EvalResult {
+                model_id: self.model_id.to_string(),
+                lease: batch.lease,
+                attempt: batch.attempt,
+                worker: self.instance,
+                k: evaluation.k,
+                validity: evaluation.validity,
+                log_density: evaluation.log_density,
+                redraws: evaluation.redraws,
+                grasps: batch
+                    .grasps
+                    .as_ref()
+                    .and(self.subset)
+                    .map(|s| s.indices().to_vec()),
+                verdicts,
+                aligned_edges,
+                eval_ns,
             })
-            .collect()
+        }));
+        events
     }
 }
 

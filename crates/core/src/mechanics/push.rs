@@ -449,13 +449,14 @@ impl WorldBox {
         self.max = Point::new(self.max.x.max(p.x), self.max.y.max(p.y));
     }
 
-    /// Whether the segment `[a, b]` lies wholly outside the box.
+    /// Whether the segment `[a, b]` lies wholly outside the box (both ends
+    /// beyond one of its sides; a NaN coordinate is never beyond).
     #[inline(always)]
     fn excludes_segment(&self, a: Point, b: Point) -> bool {
-        a.x.max(b.x) < self.min.x
-            || a.x.min(b.x) > self.max.x
-            || a.y.max(b.y) < self.min.y
-            || a.y.min(b.y) > self.max.y
+        (a.x < self.min.x && b.x < self.min.x)
+            || (a.x > self.max.x && b.x > self.max.x)
+            || (a.y < self.min.y && b.y < self.min.y)
+            || (a.y > self.max.y && b.y > self.max.y)
     }
 }
 
