@@ -254,8 +254,8 @@ fn copy_channels(
 
 fn gather(g: &mut Gathered, stage: &str, topic: &str, time: u64, event: Event) {
     match event {
-        Event::ObjectModel(m) if g.model.is_none() => g.model = Some((time, m)),
-        Event::PlanResult(r) if g.result.is_none() => g.result = Some((time, r)),
+        Event::ObjectModel(m) if g.model.is_none() => g.model = Some((time, *m)),
+        Event::PlanResult(r) if g.result.is_none() => g.result = Some((time, *r)),
         // The aggregate stage's own view; other stages log copies of the same events.
         Event::Progress(p) if stage == "aggregate" && topic.contains("/out/") => {
             g.progress.push((time, p));

@@ -363,16 +363,17 @@ impl EvalResult {
         if self.verdicts.len() != self.aligned_edges.len() {
             return None;
         }
-        self.verdicts
-            .iter()
-            .enumerate()
-            .map(|(i, &v)| {
-                Some(Outcome {
-                    verdict: Verdict::from_code(v)?,
-                    aligned_edge: self.aligned_edge(i)?,
-                })
-            })
-            .collect()
+        // A loop into an exact allocation: collecting into `Option<Vec<_>>`
+        // knows no length and grows its buffer (the aggregate decodes every
+        // result).
+        let mut outcomes = Vec::with_capacity(self.verdicts.len());
+        for (i, &v) in self.verdicts.iter().enumerate() {
+            outcomes.push(Outcome {
+                verdict: Verdict::from_code(v)?,
+                aligned_edge: self.aligned_edge(i)?,
+            });
+        }
+        Some(outcomes)
     }
 
     /// Packs outcomes into the two byte strings.
@@ -495,12 +496,14 @@ pub struct Allocation {
 }
 
 macro_rules! events {
-    ($($variant:ident => $name:literal),* $(,)?) => {
-        /// Any event body.
+    ($($variant:ident($ty:ty) => $name:literal),* $(,)?) => {
+        /// Any event body. The bodies sent once per run (the request, the
+        /// model, the result) are boxed: every message is moved several
+        /// times on its way between stages, and inline they made each one
+        /// four times the size of an evaluation result.
         #[derive(Debug, Clone, PartialEq)]
-        #[allow(clippy::large_enum_variant)]
         pub enum Event {
-            $($variant($variant),)*
+            $($variant($ty),)*
         }
 
         /// Every schema name, in a fixed order.
@@ -516,7 +519,7 @@ macro_rules! events {
 
             pub(crate) fn with_body<R>(&self, f: impl FnOnce(&dyn erased::Body) -> R) -> R {
                 match self {
-                    $(Event::$variant(b) => f(b),)*
+                    $(Event::$variant(b) => f(<$ty as std::borrow::Borrow<$variant>>::borrow(b)),)*
                 }
             }
 
@@ -527,7 +530,7 @@ macro_rules! events {
                 map: &mut A,
             ) -> Result<Option<Event>, A::Error> {
                 match schema {
-                    $($name => map.next_value::<$variant>().map(|b| Some(Event::$variant(b))),)*
+                    $($name => map.next_value::<$ty>().map(|b| Some(Event::$variant(b))),)*
                     _ => Ok(None),
                 }
             }
@@ -535,7 +538,7 @@ macro_rules! events {
             /// Decodes the whole message again, now with the body's concrete type.
             pub(crate) fn from_message_bytes(schema: &str, bytes: &[u8]) -> Result<Event, String> {
                 match schema {
-                    $($name => crate::decode_typed::<$variant>(bytes).map(Event::$variant),)*
+                    $($name => crate::decode_typed::<$ty>(bytes).map(Event::$variant),)*
                     other => Err(format!("unknown schema {other}")),
                 }
             }
@@ -551,21 +554,21 @@ macro_rules! events {
 }
 
 events!(
-    RunInfo => "pushgrasp.RunInfo",
-    PlanRequest => "pushgrasp.PlanRequest",
-    ObjectModel => "pushgrasp.ObjectModel",
-    WorkRequest => "pushgrasp.WorkRequest",
-    PerturbationBatch => "pushgrasp.PerturbationBatch",
-    WorkIdle => "pushgrasp.WorkIdle",
-    EvalResult => "pushgrasp.EvalResult",
-    Progress => "pushgrasp.Progress",
-    Stop => "pushgrasp.Stop",
-    PlanResult => "pushgrasp.PlanResult",
-    Tick => "pushgrasp.Tick",
-    LeaseRequeued => "pushgrasp.LeaseRequeued",
-    WorkerLost => "pushgrasp.WorkerLost",
-    Deadline => "pushgrasp.Deadline",
-    Allocation => "pushgrasp.Allocation",
+    RunInfo(Box<RunInfo>) => "pushgrasp.RunInfo",
+    PlanRequest(Box<PlanRequest>) => "pushgrasp.PlanRequest",
+    ObjectModel(Box<ObjectModel>) => "pushgrasp.ObjectModel",
+    WorkRequest(WorkRequest) => "pushgrasp.WorkRequest",
+    PerturbationBatch(PerturbationBatch) => "pushgrasp.PerturbationBatch",
+    WorkIdle(WorkIdle) => "pushgrasp.WorkIdle",
+    EvalResult(EvalResult) => "pushgrasp.EvalResult",
+    Progress(Progress) => "pushgrasp.Progress",
+    Stop(Stop) => "pushgrasp.Stop",
+    PlanResult(Box<PlanResult>) => "pushgrasp.PlanResult",
+    Tick(Tick) => "pushgrasp.Tick",
+    LeaseRequeued(LeaseRequeued) => "pushgrasp.LeaseRequeued",
+    WorkerLost(WorkerLost) => "pushgrasp.WorkerLost",
+    Deadline(Deadline) => "pushgrasp.Deadline",
+    Allocation(Allocation) => "pushgrasp.Allocation",
 );
 
 /// The message layout, for schema generation.

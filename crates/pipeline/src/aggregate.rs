@@ -244,10 +244,10 @@ impl AggregateStage {
                 reason: StopReason::Deadline,
                 perturbations: done,
             }),
-            Event::PlanResult(PlanResult {
+            Event::PlanResult(Box::new(PlanResult {
                 model_id: state.model_id.clone(),
                 report: state.fold.finish(&state.nominal),
-            }),
+            })),
         ]
     }
 }
@@ -267,10 +267,10 @@ impl State {
                 reason,
                 perturbations: self.fold.next_k(),
             }),
-            Event::PlanResult(PlanResult {
+            Event::PlanResult(Box::new(PlanResult {
                 model_id: self.model_id.clone(),
                 report,
-            }),
+            })),
         ]
     }
 }

@@ -34,7 +34,7 @@ struct Memo {
 impl ModelMemo {
     fn key(request: &PlanRequest) -> Vec<u8> {
         let header = Header::new("", Stage::Contour, 0, 0, "");
-        pushgrasp_events::encode(&header, &Event::PlanRequest(request.clone()))
+        pushgrasp_events::encode(&header, &Event::PlanRequest(Box::new(request.clone())))
     }
 }
 
@@ -72,7 +72,7 @@ impl StageMachine for ContourStage {
         let key = ModelMemo::key(request);
         if let Some(ModelMemo(memo)) = self.memo.as_ref().filter(|m| m.0.request == key) {
             self.model = Some(memo.model.clone());
-            return Ok(vec![Event::ObjectModel(memo.model.clone())]);
+            return Ok(vec![Event::ObjectModel(Box::new(memo.model.clone()))]);
         }
         let mut vertices: Vec<Point> = request
             .shape
@@ -94,7 +94,7 @@ impl StageMachine for ContourStage {
             request: key,
             model: event.clone(),
         })));
-        Ok(vec![Event::ObjectModel(event)])
+        Ok(vec![Event::ObjectModel(Box::new(event))])
     }
 
     fn is_finished(&self) -> bool {

@@ -110,7 +110,7 @@ impl StageRecording {
 
     fn run_info(&self) -> Option<&RunInfo> {
         self.entries.iter().find_map(|e| match &e.message.event {
-            Event::RunInfo(r) => Some(r),
+            Event::RunInfo(r) => Some(&**r),
             _ => None,
         })
     }
@@ -233,7 +233,7 @@ impl RunRecording {
     /// The run's object model, from whichever log has it.
     pub fn object_model(&self) -> Option<&ObjectModel> {
         self.events().find_map(|e| match e {
-            Event::ObjectModel(m) => Some(m),
+            Event::ObjectModel(m) => Some(&**m),
             _ => None,
         })
     }
@@ -247,7 +247,7 @@ impl RunRecording {
     /// The logged plan result, if the run got that far.
     pub fn plan_result(&self) -> Option<&pushgrasp_events::PlanResult> {
         self.events().find_map(|e| match e {
-            Event::PlanResult(r) => Some(r),
+            Event::PlanResult(r) => Some(&**r),
             _ => None,
         })
     }

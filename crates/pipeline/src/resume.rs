@@ -255,7 +255,7 @@ pub fn resume(run: &RunRecording) -> Result<Resumed, ResumeError> {
         incomplete("the continuation ended without a plan result (the logged results do not belong to the logged model)")
     })?;
     Ok(Resumed {
-        result,
+        result: *result,
         already_complete: false,
         reused: logged.len(),
         evaluated,

@@ -574,8 +574,8 @@ pub fn run_in_process(
     // The run's identity goes to every stage first, then the request to contour.
     let opening = plan
         .send(vec![
-            Event::RunInfo(config.run_info.clone()),
-            Event::PlanRequest(request),
+            Event::RunInfo(Box::new(config.run_info.clone())),
+            Event::PlanRequest(Box::new(request)),
         ])
         .map_err(plan_fail)?;
     let contour_fail = |source: HostError| RunError::Stage {
@@ -751,7 +751,7 @@ pub fn run_in_process(
     )?;
     let (result, stop) = result;
     Ok(RunOutput {
-        model,
+        model: *model,
         result,
         run_dir,
         stop,

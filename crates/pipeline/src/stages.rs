@@ -35,7 +35,7 @@ impl StageMachine for PlanSink {
 
     fn handle(&mut self, input: &Message) -> Result<Vec<Event>, StageError> {
         if let Event::PlanResult(r) = &input.event {
-            self.result = Some(r.clone());
+            self.result = Some(PlanResult::clone(r));
         }
         Ok(Vec::new())
     }

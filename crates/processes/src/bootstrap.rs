@@ -66,5 +66,5 @@ pub fn start() -> Result<(Vec<Received>, pushgrasp_events::RunInfo), ProcessErro
             "no RunInfo on standard input".into(),
         ));
     };
-    Ok((messages, info))
+    Ok((messages, *info))
 }

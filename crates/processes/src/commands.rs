@@ -160,7 +160,7 @@ impl Commands {
                     let dir = String::from_utf8_lossy(payload).into_owned();
                     self.ready.push_back(Command::Begin(Box::new(Begin {
                         start,
-                        info,
+                        info: *info,
                         record_dir: (!dir.is_empty()).then(|| PathBuf::from(dir)),
                     })));
                 }

@@ -205,8 +205,8 @@ pub fn supervise(
     };
     let mut plan = StageHost::for_run(info, Stage::Plan, 0, recorder);
     let opening = plan.send(vec![
-        Event::RunInfo(info.clone()),
-        Event::PlanRequest(config.request.clone()),
+        Event::RunInfo(Box::new(info.clone())),
+        Event::PlanRequest(Box::new(config.request.clone())),
     ])?;
 
     let outcome = {
@@ -391,7 +391,7 @@ fn follow(
                 Event::PlanResult(r) => {
                     plan.deliver_message(&message, &bytes)?;
                     log_scene(plan, model.as_ref(), Some(&r.report))?;
-                    return Ok((r.clone(), startup, stop));
+                    return Ok((PlanResult::clone(&r), startup, stop));
                 }
                 Event::Stop(s) => {
                     if message.header.stage == Stage::Aggregate {

@@ -581,8 +581,8 @@ impl WarmSupervisor {
         };
         let mut plan = StageHost::for_run(info, Stage::Plan, 0, recorder);
         let opening = plan.send(vec![
-            Event::RunInfo(info.clone()),
-            Event::PlanRequest(run.request.clone()),
+            Event::RunInfo(Box::new(info.clone())),
+            Event::PlanRequest(Box::new(run.request.clone())),
         ])?;
         let begin_of = |kind: StageKind, record_dir: Option<&Path>| -> Vec<u8> {
             let messages: Vec<&[u8]> = opening
@@ -778,7 +778,7 @@ impl WarmSupervisor {
                         Event::PlanResult(r) => {
                             plan.deliver_message(&message, &bytes)?;
                             log_scene(plan, model.as_ref(), Some(&r.report))?;
-                            return Ok(r.clone());
+                            return Ok(PlanResult::clone(r));
                         }
                         Event::Stop(s) => {
                             if message.header.stage == Stage::Aggregate {

@@ -232,9 +232,9 @@ pub fn run_prefix(run_id: &str) -> Prefix {
 fn ipc_config(prefix: Prefix, workers: u32, model: &pushgrasp_core::ObjectModel) -> IpcConfig {
     let model_bytes = pushgrasp_events::encode(
         &pushgrasp_events::Header::new("", pushgrasp_events::Stage::Contour, 0, 0, ""),
-        &pushgrasp_events::Event::ObjectModel(pushgrasp_events::ObjectModel::from_model(
+        &pushgrasp_events::Event::ObjectModel(Box::new(pushgrasp_events::ObjectModel::from_model(
             model, "", "",
-        )),
+        ))),
     )
     .len();
     IpcConfig::new(prefix)

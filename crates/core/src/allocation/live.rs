@@ -127,11 +127,7 @@ impl AdaptiveAggregator {
                 got: evaluation.k,
             });
         }
-        let allocation = self
-            .allocator
-            .allocation()
-            .ok_or(AllocationError::Done)?
-            .clone();
+        let allocation = self.allocator.allocation().ok_or(AllocationError::Done)?;
         let expected = allocation.len(self.grasps);
         if evaluation.outcomes.len() != expected {
             return Err(AllocationError::WrongCount {
@@ -140,19 +136,8 @@ impl AdaptiveAggregator {
                 got: evaluation.outcomes.len(),
             });
         }
-        self.flags.clear();
-        self.flags
-            .extend(evaluation.outcomes.iter().map(|o| o.verdict.is_success()));
-        self.allocator.add(&self.flags)?;
-        match evaluation.validity {
-            ShapeValidity::Simple => self.shapes.simple += 1,
-            ShapeValidity::SelfIntersecting => self.shapes.self_intersecting += 1,
-            ShapeValidity::Inverted => self.shapes.inverted += 1,
-        }
-        if evaluation.redraws > 0 {
-            self.shapes.redrawn += 1;
-            self.shapes.redraws += u64::from(evaluation.redraws);
-        }
+        // Counted while the allocation is borrowed, before the allocator
+        // moves on: `Allocator::add` checks no more than the two tests above.
         let mut count = |g: usize, o: &Outcome| {
             self.verdict_counts[g][o.verdict.code() as usize] += 1;
         };
@@ -166,6 +151,19 @@ impl AdaptiveAggregator {
                 .iter()
                 .zip(&evaluation.outcomes)
                 .for_each(|(&g, o)| count(g as usize, o)),
+        }
+        self.flags.clear();
+        self.flags
+            .extend(evaluation.outcomes.iter().map(|o| o.verdict.is_success()));
+        self.allocator.add(&self.flags)?;
+        match evaluation.validity {
+            ShapeValidity::Simple => self.shapes.simple += 1,
+            ShapeValidity::SelfIntersecting => self.shapes.self_intersecting += 1,
+            ShapeValidity::Inverted => self.shapes.inverted += 1,
+        }
+        if evaluation.redraws > 0 {
+            self.shapes.redrawn += 1;
+            self.shapes.redraws += u64::from(evaluation.redraws);
         }
         Ok(())
     }

@@ -136,6 +136,8 @@ pub fn push_geometry_with(
     mut angle: impl FnMut(usize) -> (f64, f64),
 ) -> Result<PushGeometry, PushFailure> {
     let p = contact.point;
+    // For a vertex contact, the chosen edge's angle, already computed.
+    let mut chosen_angle = None;
     let edge = match contact.kind {
         ContactKind::Flush { edge } | ContactKind::JawEnd { edge, .. } => edge,
         ContactKind::Vertex { vertex } => {
@@ -149,10 +151,11 @@ pub fn push_geometry_with(
             // with phi > 0, which for a contact vertex is the edge ending there.
             let (before, after) = (part.edge_before(vertex), vertex);
             let chosen = if lateral > 0.0 { before } else { after };
-            let (phi, _) = angle(chosen);
+            let (phi, tan_phi) = angle(chosen);
             if (phi > 0.0) != (lateral > 0.0) || phi.abs() >= std::f64::consts::FRAC_PI_2 {
                 return Err(PushFailure::NoAligningEdge);
             }
+            chosen_angle = Some((phi, tan_phi));
             chosen
         }
     };
@@ -160,7 +163,7 @@ pub fn push_geometry_with(
     // tan(0) is exactly 0.
     let (phi, tan_phi) = match contact.kind {
         ContactKind::Flush { .. } => (0.0, 0.0),
-        _ => angle(edge),
+        _ => chosen_angle.unwrap_or_else(|| angle(edge)),
     };
     let d = match contact.kind {
         ContactKind::Vertex { vertex } if vertex == edge => 0.0,
