@@ -32,7 +32,7 @@ fn samples() -> Vec<Event> {
     let evaluation = model.evaluate(&perturbations[0], &mut Scratch::default());
     let (verdicts, aligned_edges) = EvalResult::encode_outcomes(&evaluation.outcomes);
     vec![
-        Event::RunInfo(RunInfo {
+        Event::RunInfo(Box::new(RunInfo {
             run_id: "r".into(),
             pushgrasp_version: "0.1.0".into(),
             git_commit: "abc".into(),
@@ -48,8 +48,8 @@ fn samples() -> Vec<Event> {
             leases_per_worker: 1,
             protocol: RunInfo::CURRENT_PROTOCOL,
             workers_draw: true,
-        }),
-        Event::PlanRequest(PlanRequest {
+        })),
+        Event::PlanRequest(Box::new(PlanRequest {
             shape: ShapeInput {
                 name: "rect".into(),
                 units: "px".into(),
@@ -58,8 +58,8 @@ fn samples() -> Vec<Event> {
             },
             image: None,
             params: PlanParams::default(),
-        }),
-        Event::ObjectModel(om.clone()),
+        })),
+        Event::ObjectModel(Box::new(om.clone())),
         Event::WorkRequest(WorkRequest {
             worker: 1,
             finished: vec![3, 4],
@@ -104,10 +104,10 @@ fn samples() -> Vec<Event> {
             reason: StopReason::RuleFired,
             perturbations: 3,
         }),
-        Event::PlanResult(PlanResult {
+        Event::PlanResult(Box::new(PlanResult {
             model_id: om.model_id,
             report: plan(&model),
-        }),
+        })),
         Event::Tick(Tick { now_ms: 10 }),
         Event::LeaseRequeued(LeaseRequeued {
             lease: 1,

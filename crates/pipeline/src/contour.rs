@@ -160,9 +160,9 @@ mod tests {
 
     fn model_of(stage: &mut ContourStage, request: &PlanRequest) -> ObjectModel {
         let mut plan = Outbox::new("contour-memo-test", Stage::Plan, 0);
-        let (message, _) = plan.message(Event::PlanRequest(request.clone()));
+        let (message, _) = plan.message(Event::PlanRequest(Box::new(request.clone())));
         match stage.handle(&message).unwrap().as_slice() {
-            [Event::ObjectModel(m)] => m.clone(),
+            [Event::ObjectModel(m)] => ObjectModel::clone(m),
             other => panic!("expected the model, got {other:?}"),
         }
     }

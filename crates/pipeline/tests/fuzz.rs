@@ -103,7 +103,7 @@ fn corpus() -> &'static Corpus {
             files,
             messages,
             decoded,
-            run_info,
+            run_info: *run_info,
         }
     })
 }

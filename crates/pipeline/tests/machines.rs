@@ -71,7 +71,7 @@ fn perturb_with_model() -> (PerturbStage, Sender) {
 /// `stage` once the model came, and a sender of work requests.
 fn with_model(mut stage: PerturbStage) -> (PerturbStage, Sender) {
     let mut contour = Sender::new(Stage::Contour);
-    let out = contour.send(&mut stage, Event::ObjectModel(model_event().1));
+    let out = contour.send(&mut stage, Event::ObjectModel(Box::new(model_event().1)));
     assert!(out.is_empty(), "nobody asked for work yet: {out:?}");
     (stage, Sender::new(Stage::Worker))
 }
@@ -106,7 +106,8 @@ fn a_work_request_before_the_model_is_parked_and_served_when_the_model_comes() {
         out.is_empty(),
         "no work and no 'done' before the model: {out:?}"
     );
-    let out = Sender::new(Stage::Contour).send(&mut stage, Event::ObjectModel(model_event().1));
+    let out =
+        Sender::new(Stage::Contour).send(&mut stage, Event::ObjectModel(Box::new(model_event().1)));
     assert_eq!(batch(&out).k_start, 0, "{out:?}");
 }
 
@@ -309,7 +310,7 @@ fn results_of_one_batch(
     validity: Option<Vec<ShapeValidity>>,
 ) -> Vec<EvalResult> {
     let mut perturb = Sender::new(Stage::Perturb);
-    perturb.send(&mut worker, Event::ObjectModel(model.clone()));
+    perturb.send(&mut worker, Event::ObjectModel(Box::new(model.clone())));
     let out = perturb.send(
         &mut worker,
         Event::PerturbationBatch(PerturbationBatch {
@@ -410,7 +411,7 @@ fn aggregate(model: &ObjectModel, results: &[EvalResult]) -> Vec<Vec<Event>> {
     let mut stage = AggregateStage::new(1);
     let mut contour = Sender::new(Stage::Contour);
     let mut workers = Sender::new(Stage::Worker);
-    contour.send(&mut stage, Event::ObjectModel(model.clone()));
+    contour.send(&mut stage, Event::ObjectModel(Box::new(model.clone())));
     results
         .iter()
         .map(|r| workers.send(&mut stage, Event::EvalResult(r.clone())))
@@ -422,7 +423,7 @@ fn plan_result(outputs: &[Vec<Event>]) -> Vec<&pushgrasp_events::PlanResult> {
         .iter()
         .flatten()
         .filter_map(|e| match e {
-            Event::PlanResult(r) => Some(r),
+            Event::PlanResult(r) => Some(&**r),
             _ => None,
         })
         .collect()
@@ -475,7 +476,7 @@ fn a_repeated_evaluation_result_is_folded_once() {
 #[test]
 fn an_in_process_host_that_does_not_record_sends_no_bytes() {
     use pushgrasp_pipeline::StageHost;
-    let model = Event::ObjectModel(model_event().1);
+    let model = Event::ObjectModel(Box::new(model_event().1));
     let worker = |host: StageHost<WorkerStage>| {
         let mut host = host;
         let (message, bytes) = Sender::new(Stage::Contour).0.message(model.clone());
@@ -531,7 +532,7 @@ fn two_leases_in_hand() -> (PerturbStage, Sender, PerturbationBatch, Perturbatio
 fn a_worker_that_keeps_two_requests_open_asks_twice_for_its_first_leases() {
     let (_, model) = model_event();
     let mut worker = WorkerStage::new(0, 2);
-    let out = Sender::new(Stage::Contour).send(&mut worker, Event::ObjectModel(model));
+    let out = Sender::new(Stage::Contour).send(&mut worker, Event::ObjectModel(Box::new(model)));
     assert_eq!(
         out,
         vec![request_work(0, vec![]), request_work(0, vec![])],
@@ -594,7 +595,8 @@ fn parked_requests_are_served_one_per_worker_in_turn_and_each_gets_its_done_answ
         assert!(out.is_empty(), "{out:?}");
     }
     // 12 perturbations in leases of 3: one lease each, then one more each.
-    let out = Sender::new(Stage::Contour).send(&mut perturb, Event::ObjectModel(model_event().1));
+    let out = Sender::new(Stage::Contour)
+        .send(&mut perturb, Event::ObjectModel(Box::new(model_event().1)));
     let issued: Vec<(u32, u64)> = out
         .iter()
         .filter_map(|e| match e {
@@ -659,7 +661,7 @@ fn batches_carry_validity_from_protocol_2_on() {
             protocol,
             workers_draw: false,
         });
-        Sender::new(Stage::Contour).send(&mut stage, Event::ObjectModel(model_event().1));
+        Sender::new(Stage::Contour).send(&mut stage, Event::ObjectModel(Box::new(model_event().1)));
         let out = Sender::new(Stage::Worker).send(&mut stage, request_work(0, vec![]));
         let batch = batch(&out);
         assert_eq!(batch.validity.is_some(), expected, "protocol {protocol}");

@@ -61,8 +61,8 @@ impl Pipeline {
         let opening = self
             .plan
             .send(vec![
-                Event::RunInfo(info.clone()),
-                Event::PlanRequest(request("l_bracket", params)),
+                Event::RunInfo(Box::new(info.clone())),
+                Event::PlanRequest(Box::new(request("l_bracket", params))),
             ])
             .unwrap();
         let mut queue: VecDeque<Outgoing> = opening.into();

@@ -391,7 +391,7 @@ fn follow(
                 Event::PlanResult(r) => {
                     plan.deliver_message(&message, &bytes)?;
                     log_scene(plan, model.as_ref(), Some(&r.report))?;
-                    return Ok((PlanResult::clone(&r), startup, stop));
+                    return Ok((PlanResult::clone(r), startup, stop));
                 }
                 Event::Stop(s) => {
                     if message.header.stage == Stage::Aggregate {
