@@ -201,6 +201,19 @@ pub struct ShapeCounts {
 }
 
 impl ShapeCounts {
+    /// Counts the shape of `evaluation`: its validity and its redraws.
+    pub(crate) fn count(&mut self, evaluation: &ShapeEvaluation) {
+        match evaluation.validity {
+            ShapeValidity::Simple => self.simple += 1,
+            ShapeValidity::SelfIntersecting => self.self_intersecting += 1,
+            ShapeValidity::Inverted => self.inverted += 1,
+        }
+        if evaluation.redraws > 0 {
+            self.redrawn += 1;
+            self.redraws += u64::from(evaluation.redraws);
+        }
+    }
+
     /// Perturbations counted.
     pub fn total(&self) -> u64 {
         self.simple + self.self_intersecting + self.inverted
@@ -333,15 +346,7 @@ impl Aggregator {
         {
             return false;
         }
-        match evaluation.validity {
-            ShapeValidity::Simple => self.shapes.simple += 1,
-            ShapeValidity::SelfIntersecting => self.shapes.self_intersecting += 1,
-            ShapeValidity::Inverted => self.shapes.inverted += 1,
-        }
-        if evaluation.redraws > 0 {
-            self.shapes.redrawn += 1;
-            self.shapes.redraws += u64::from(evaluation.redraws);
-        }
+        self.shapes.count(evaluation);
         for (counts, outcome) in self.verdict_counts.iter_mut().zip(&evaluation.outcomes) {
             counts[outcome.verdict.code() as usize] += 1;
         }

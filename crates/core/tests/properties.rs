@@ -45,7 +45,10 @@ fn push_params(polygon: &Polygon, width_fraction: f64, friction: f64) -> PushPar
 proptest! {
     #![proptest_config(ProptestConfig { cases: 200, ..ProptestConfig::default() })]
 
-    /// Grouping by aligned edge and sharing projections changes no verdict.
+    /// Grouping by aligned edge and sharing projections changes no verdict;
+    /// nor do the shortcuts taken for subsets as adaptive rounds leave them
+    /// (most approach directions with one grasp, most aligned edges with a
+    /// few: scans without stored projections, jaw 2 without an edge frame).
     #[test]
     fn grouped_fast_path_matches_reference(
         polygon in star_polygon(),
@@ -54,51 +57,24 @@ proptest! {
         friction in 0.2..1.5f64,
         rho in 1.0..6.0f64,
         sigma in 0.0..12.0f64,
+        step in 2usize..12,
         seed in any::<u64>(),
     ) {
         let com = polygon.centroid() + pushgrasp_core::Vector::new(com_offset.0, com_offset.1);
         let candidates = generate_candidates(&polygon, &polygon, rho, &approach_angles(5, 15f64.to_radians()));
+        let sparse: Vec<_> = candidates.grasps().iter().copied().skip(seed as usize % step).step_by(step).collect();
+        let subset = CandidateSet::from_parts(sparse, candidates.contact_points(), candidates.occluded());
         let params = push_params(&polygon, width, friction);
         let uncertainty = Uncertainty { sigma_vertex: sigma, sigma_com: 2.0 * sigma };
         let mut scratch = Scratch::default();
         for k in 0..4 {
             let shape = perturb(polygon.vertices(), com, &uncertainty, seed, k);
             let part = Part::new(shape.vertices, shape.center_of_mass);
-            let mut fast = vec![Outcome::failed(Verdict::InvalidShape); candidates.len()];
-            evaluate_shape(&candidates, &part, &params, &mut scratch, &mut fast);
-            let reference = evaluate_reference(&candidates, &part, &params);
-            prop_assert_eq!(fast, reference);
-        }
-    }
-
-    /// Subsets as adaptive rounds leave them (most approach directions with
-    /// one grasp, most aligned edges with a few), where the evaluation scans
-    /// without stored projections and judges jaw 2 without an edge frame,
-    /// change no verdict either.
-    #[test]
-    fn sparse_subsets_match_reference(
-        polygon in star_polygon(),
-        com_offset in (-30.0..30.0f64, -30.0..30.0f64),
-        width in 0.05..0.6f64,
-        friction in 0.2..1.5f64,
-        rho in 1.0..6.0f64,
-        sigma in 0.0..12.0f64,
-        step in 1usize..12,
-        seed in any::<u64>(),
-    ) {
-        let com = polygon.centroid() + pushgrasp_core::Vector::new(com_offset.0, com_offset.1);
-        let all = generate_candidates(&polygon, &polygon, rho, &approach_angles(5, 15f64.to_radians()));
-        let grasps: Vec<_> = all.grasps().iter().copied().skip(seed as usize % step).step_by(step).collect();
-        let subset = CandidateSet::from_parts(grasps, all.contact_points(), all.occluded());
-        let params = push_params(&polygon, width, friction);
-        let uncertainty = Uncertainty { sigma_vertex: sigma, sigma_com: 2.0 * sigma };
-        let mut scratch = Scratch::default();
-        for k in 0..4 {
-            let shape = perturb(polygon.vertices(), com, &uncertainty, seed, k);
-            let part = Part::new(shape.vertices, shape.center_of_mass);
-            let mut fast = vec![Outcome::failed(Verdict::InvalidShape); subset.len()];
-            evaluate_shape(&subset, &part, &params, &mut scratch, &mut fast);
-            prop_assert_eq!(fast, evaluate_reference(&subset, &part, &params));
+            for set in [&candidates, &subset] {
+                let mut fast = vec![Outcome::failed(Verdict::InvalidShape); set.len()];
+                evaluate_shape(set, &part, &params, &mut scratch, &mut fast);
+                prop_assert_eq!(fast, evaluate_reference(set, &part, &params));
+            }
         }
     }
 

@@ -156,15 +156,7 @@ impl AdaptiveAggregator {
         self.flags
             .extend(evaluation.outcomes.iter().map(|o| o.verdict.is_success()));
         self.allocator.add(&self.flags)?;
-        match evaluation.validity {
-            ShapeValidity::Simple => self.shapes.simple += 1,
-            ShapeValidity::SelfIntersecting => self.shapes.self_intersecting += 1,
-            ShapeValidity::Inverted => self.shapes.inverted += 1,
-        }
-        if evaluation.redraws > 0 {
-            self.shapes.redrawn += 1;
-            self.shapes.redraws += u64::from(evaluation.redraws);
-        }
+        self.shapes.count(evaluation);
         Ok(())
     }
 

@@ -240,6 +240,32 @@ impl JawTwoContact {
     }
 }
 
+/// The features of edge `i` (from `a` to `b` in the frame) jaw 2 can touch,
+/// into `seen` with their heights, raising `top` to the greatest: the edge's
+/// first vertex if it lies in the span `(lo, hi)`, and where the edge crosses
+/// a side of it.
+#[inline(always)]
+fn jaw_two_features(
+    i: usize,
+    a: (f64, f64),
+    b: (f64, f64),
+    (lo, hi): (f64, f64),
+    top: &mut f64,
+    seen: &mut Vec<(f64, JawTwoFeature)>,
+) {
+    if a.0 >= lo && a.0 <= hi {
+        *top = top.max(a.1);
+        seen.push((a.1, JawTwoFeature::Vertex { vertex: i, x: a.0 }));
+    }
+    for side in [lo, hi] {
+        if (a.0 - side) * (b.0 - side) < 0.0 {
+            let h = height_at(a, b, side);
+            *top = top.max(h);
+            seen.push((h, JawTwoFeature::JawEnd { edge: i, x: side }));
+        }
+    }
+}
+
 #[inline(always)]
 fn height_at(a: (f64, f64), b: (f64, f64), x: f64) -> f64 {
     a.1 + (b.1 - a.1) * (x - a.0) / (b.0 - a.0)
@@ -308,17 +334,7 @@ pub fn closure_verdict(
         }
         let i = edge as usize;
         let (a, b) = (xy[i], xy[if i + 1 == n { 0 } else { i + 1 }]);
-        if a.0 >= lo && a.0 <= hi {
-            top = top.max(a.1);
-            seen.push((a.1, JawTwoFeature::Vertex { vertex: i, x: a.0 }));
-        }
-        for side in [lo, hi] {
-            if (a.0 - side) * (b.0 - side) < 0.0 {
-                let h = height_at(a, b, side);
-                top = top.max(h);
-                seen.push((h, JawTwoFeature::JawEnd { edge: i, x: side }));
-            }
-        }
+        jaw_two_features(i, a, b, (lo, hi), &mut top, seen);
     }
     judge_features(
         seen,
@@ -379,17 +395,7 @@ pub fn closure_verdict_frameless(
             let beside = (xa < span_min && xb < span_min) || (xa > span_max && xb > span_max);
             if !beside {
                 let (a, b) = ((xa, y_of(i)), (xb, y_of(j)));
-                if a.0 >= lo && a.0 <= hi {
-                    top = top.max(a.1);
-                    seen.push((a.1, JawTwoFeature::Vertex { vertex: i, x: a.0 }));
-                }
-                for side in [lo, hi] {
-                    if (a.0 - side) * (b.0 - side) < 0.0 {
-                        let h = height_at(a, b, side);
-                        top = top.max(h);
-                        seen.push((h, JawTwoFeature::JawEnd { edge: i, x: side }));
-                    }
-                }
+                jaw_two_features(i, a, b, (lo, hi), &mut top, seen);
             }
             xa = xb;
         }
@@ -503,17 +509,7 @@ pub fn closure_verdict_indexed(
                 if a.1.max(b.1) < top - tolerance - margin {
                     continue;
                 }
-                if a.0 >= lo && a.0 <= hi {
-                    top = top.max(a.1);
-                    seen.push((a.1, JawTwoFeature::Vertex { vertex: i, x: a.0 }));
-                }
-                for side in [lo, hi] {
-                    if (a.0 - side) * (b.0 - side) < 0.0 {
-                        let h = height_at(a, b, side);
-                        top = top.max(h);
-                        seen.push((h, JawTwoFeature::JawEnd { edge: i, x: side }));
-                    }
-                }
+                jaw_two_features(i, a, b, (lo, hi), &mut top, seen);
             }
             -(top - tolerance - margin - slack)
         },

@@ -390,7 +390,7 @@ pub fn evaluate_shape(
         let edge = same_edge[0].0 as usize;
         if let Some(index) = part.index() {
             for &(edge, candidate, slot) in same_edge {
-                let verdict = match closure_verdict_indexed(
+                let verdict = closure_verdict_indexed(
                     index,
                     part,
                     edge as usize,
@@ -398,34 +398,22 @@ pub fn evaluate_shape(
                     params.friction,
                     params.tolerance,
                     closure,
-                ) {
-                    Ok(()) => Verdict::ForceClosure,
-                    Err(f) => f.into(),
-                };
-                out[candidate as usize] = Outcome {
-                    verdict,
-                    aligned_edge: edge_code(edge as usize),
-                };
+                );
+                out[candidate as usize] = closed(edge, verdict);
             }
             continue;
         }
         if same_edge.len() <= closure::FRAMELESS_UP_TO_VERDICTS {
             for &(edge, index, slot) in same_edge {
-                let verdict = match closure_verdict_frameless(
+                let verdict = closure_verdict_frameless(
                     part,
                     edge as usize,
                     &geometries[slot as usize],
                     params.friction,
                     params.tolerance,
                     closure,
-                ) {
-                    Ok(()) => Verdict::ForceClosure,
-                    Err(f) => f.into(),
-                };
-                out[index as usize] = Outcome {
-                    verdict,
-                    aligned_edge: edge_code(edge as usize),
-                };
+                );
+                out[index as usize] = closed(edge, verdict);
             }
             continue;
         }
@@ -438,23 +426,28 @@ pub fn evaluate_shape(
         };
         closure.prepare(frame);
         for &(edge, index, slot) in same_edge {
-            let geometry = &geometries[slot as usize];
-            let verdict = match closure_verdict(
+            let verdict = closure_verdict(
                 frame,
                 part,
-                geometry,
+                &geometries[slot as usize],
                 params.friction,
                 params.tolerance,
                 closure,
-            ) {
-                Ok(()) => Verdict::ForceClosure,
-                Err(f) => f.into(),
-            };
-            out[index as usize] = Outcome {
-                verdict,
-                aligned_edge: edge_code(edge as usize),
-            };
+            );
+            out[index as usize] = closed(edge, verdict);
         }
+    }
+}
+
+/// The outcome of a zero-slip push that aligned `edge`, given jaw 2's verdict.
+#[inline]
+fn closed(edge: u32, verdict: Result<(), ClosureFailure>) -> Outcome {
+    Outcome {
+        verdict: match verdict {
+            Ok(()) => Verdict::ForceClosure,
+            Err(f) => f.into(),
+        },
+        aligned_edge: edge_code(edge as usize),
     }
 }
 
