@@ -220,6 +220,130 @@ fn first_self_intersection_small(vertices: &[Point]) -> Option<(usize, usize)> {
     None
 }
 
+/// The pairs of edges of a small outline (3 to [`GRID_THRESHOLD`] vertices)
+/// in the order of how far apart their bounding boxes are, for testing
+/// perturbations of that outline for simplicity.
+///
+/// A perturbation that moves no vertex farther than `m` along either axis
+/// grows every edge's box by at most `m` on each side, so two edges whose
+/// boxes were more than `2 m` apart still have boxes apart, and
+/// [`is_self_intersecting`] passes over such a pair without testing it.
+/// [`NearEdgePairs::is_self_intersecting`] therefore tests only the pairs
+/// nearer than that, the first few of the list, and gives exactly
+/// [`is_self_intersecting`]'s answer. At the default noise a 16-edge part
+/// keeps about six of its 104 pairs of non-neighbours (and its 16 pairs of
+/// neighbours); every perturbation is tested, so this is on the planner's
+/// hot path for the adaptive runs, which evaluate few grasps per
+/// perturbation.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct NearEdgePairs {
+    /// `(gap, i, j)` for every pair of edges `i < j` that are not
+    /// neighbours, by ascending gap: how far apart the two nominal boxes are
+    /// along the axis where they are farthest apart (zero or negative for
+    /// boxes that meet). Empty for an outline this does not serve.
+    pairs: Vec<(f64, u16, u16)>,
+    /// The nominal outline's largest coordinate magnitude, which scales the
+    /// allowance for rounding (see [`NearEdgePairs::is_self_intersecting`]).
+    extent: f64,
+}
+
+impl NearEdgePairs {
+    /// The pairs of `nominal`'s edges; empty (every test falls back to
+    /// [`is_self_intersecting`]) for outlines with fewer than 3 or more than
+    /// [`GRID_THRESHOLD`] vertices, or with a coordinate that is not finite.
+    pub fn new(nominal: &[Point]) -> NearEdgePairs {
+        let n = nominal.len();
+        let finite = nominal.iter().all(|p| p.x.is_finite() && p.y.is_finite());
+        if !(3..=GRID_THRESHOLD).contains(&n) || !finite {
+            return NearEdgePairs::default();
+        }
+        let boxes: Vec<[f64; 4]> = (0..n)
+            .map(|i| {
+                let (a, b) = (nominal[i], nominal[(i + 1) % n]);
+                [a.x.min(b.x), a.x.max(b.x), a.y.min(b.y), a.y.max(b.y)]
+            })
+            .collect();
+        let mut pairs = Vec::with_capacity(n * (n - 1) / 2);
+        for (i, &[x0, x1, y0, y1]) in boxes.iter().enumerate() {
+            for (j, &[u0, u1, v0, v1]) in boxes.iter().enumerate().skip(i + 1) {
+                if j == i + 1 || (i == 0 && j == n - 1) {
+                    continue;
+                }
+                let gap = (u0 - x1).max(x0 - u1).max(v0 - y1).max(y0 - v1);
+                // n <= GRID_THRESHOLD, so the indices fit.
+                pairs.push((gap, i as u16, j as u16));
+            }
+        }
+        pairs.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+        let extent = nominal
+            .iter()
+            .map(|p| p.x.abs().max(p.y.abs()))
+            .fold(0.0, f64::max);
+        NearEdgePairs { pairs, extent }
+    }
+
+    /// Whether `vertices`, a perturbation of the outline `nominal` these
+    /// pairs were made for (its vertices moved, in the same order), is not
+    /// simple: exactly [`is_self_intersecting`]`(vertices)`. Any other input
+    /// (another vertex count, pairs made for no outline) gets that function's
+    /// answer directly.
+    pub fn is_self_intersecting(&self, nominal: &[Point], vertices: &[Point]) -> bool {
+        let n = vertices.len();
+        if self.pairs.is_empty() || n != nominal.len() || n > GRID_THRESHOLD {
+            return is_self_intersecting(vertices);
+        }
+        // The displacement bound. A coordinate that is not finite (or a
+        // difference that overflows) leaves the answer to the full search.
+        let mut reach = 0.0f64;
+        for (p, q) in vertices.iter().zip(nominal) {
+            let (dx, dy) = ((p.x - q.x).abs(), (p.y - q.y).abs());
+            if !(dx <= f64::MAX && dy <= f64::MAX) {
+                return is_self_intersecting(vertices);
+            }
+            // Plain comparisons: both are numbers here.
+            if dx > reach {
+                reach = dx;
+            }
+            if dy > reach {
+                reach = dy;
+            }
+        }
+        // The gaps and `reach` are rounded, by a few units in the last place
+        // of the coordinates; the allowance is many times that.
+        let limit = 2.0 * reach + 1e-9 * (1.0 + self.extent + reach);
+        // Neighbours first, as `edges_conflict` tests them: they always share
+        // a point, so no distance spares them.
+        for i in 0..n - 1 {
+            let (p, shared) = (vertices[i], vertices[i + 1]);
+            let q = vertices[if i + 2 >= n { i + 2 - n } else { i + 2 }];
+            if orient(p, shared, q) == 0.0 && (p - shared).dot(&(q - shared)) > 0.0 {
+                return true;
+            }
+        }
+        let (shared, p, q) = (vertices[0], vertices[1], vertices[n - 1]);
+        if orient(p, shared, q) == 0.0 && (p - shared).dot(&(q - shared)) > 0.0 {
+            return true;
+        }
+        // Then the other pairs near enough, with the full search's box test.
+        for &(gap, i, j) in &self.pairs {
+            if gap > limit {
+                break;
+            }
+            let (i, j) = (usize::from(i), usize::from(j));
+            let (a, b) = (vertices[i], vertices[if i + 1 == n { 0 } else { i + 1 }]);
+            let (c, d) = (vertices[j], vertices[if j + 1 == n { 0 } else { j + 1 }]);
+            let apart = c.x.min(d.x) > a.x.max(b.x)
+                || a.x.min(b.x) > c.x.max(d.x)
+                || c.y.min(d.y) > a.y.max(b.y)
+                || a.y.min(b.y) > c.y.max(d.y);
+            if !apart && segments_intersect(a, b, c, d) {
+                return true;
+            }
+        }
+        false
+    }
+}
+
 /// Whether edges `i < j` of the closed polygon are bad: non-neighbours that
 /// touch, or neighbours that overlap along a common line (a fold-back spike).
 #[inline]

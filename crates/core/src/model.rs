@@ -339,6 +339,9 @@ pub struct ObjectModel {
     pub gripper_width: f64,
     /// Mechanics parameters.
     pub push: PushParams,
+    /// The nominal outline's edge pairs by distance, which make the
+    /// simplicity test of its perturbations short.
+    pub(crate) near_edge_pairs: crate::geometry::NearEdgePairs,
 }
 
 impl ObjectModel {
@@ -385,6 +388,7 @@ impl ObjectModel {
         };
         let gripper_width = params.gripper_width.resolve(nominal.max_diameter());
         let push = push_params(&params, &nominal, gripper_width);
+        let near_edge_pairs = crate::geometry::NearEdgePairs::new(nominal.vertices());
         Ok(ObjectModel {
             params,
             input,
@@ -396,6 +400,7 @@ impl ObjectModel {
             uncertainty,
             gripper_width,
             push,
+            near_edge_pairs,
         })
     }
 }
@@ -420,6 +425,7 @@ impl ObjectModel {
         let nominal = Polygon::new(nominal)?;
         let coarse = Polygon::new(coarse)?;
         let push = push_params(&params, &nominal, gripper_width);
+        let near_edge_pairs = crate::geometry::NearEdgePairs::new(nominal.vertices());
         Ok(ObjectModel {
             params,
             input,
@@ -431,6 +437,7 @@ impl ObjectModel {
             uncertainty,
             gripper_width,
             push,
+            near_edge_pairs,
         })
     }
 }

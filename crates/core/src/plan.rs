@@ -89,6 +89,21 @@ impl ObjectModel {
         self.perturbation_with_validity(k).0
     }
 
+    /// [`shape_validity`] of `vertices`, a perturbation of the nominal
+    /// outline: the same answer, its simplicity test limited to the edge
+    /// pairs the perturbation moved near enough to meet
+    /// ([`geometry::NearEdgePairs`]).
+    pub fn validity_of(&self, vertices: &[Point]) -> ShapeValidity {
+        let nominal = self.nominal.vertices();
+        if self.near_edge_pairs.is_self_intersecting(nominal, vertices) {
+            ShapeValidity::SelfIntersecting
+        } else if geometry::signed_area(vertices) <= 0.0 {
+            ShapeValidity::Inverted
+        } else {
+            ShapeValidity::Simple
+        }
+    }
+
     /// [`ObjectModel::perturbation`] `k` with its [`shape_validity`], which
     /// drawing under [`InvalidShapes::Resample`] finds anyway: handed to
     /// [`ObjectModel::evaluate_known`], the test is not made twice.
@@ -104,7 +119,7 @@ impl ObjectModel {
             )
         };
         let tested = |shape: Perturbation| {
-            let validity = shape_validity(&shape.vertices);
+            let validity = self.validity_of(&shape.vertices);
             (shape, validity)
         };
         if self.params.invalid_shapes != InvalidShapes::Resample {
@@ -135,7 +150,7 @@ impl ObjectModel {
             } else {
                 draw(attempt)
             };
-            if shape_validity(&shape.vertices) == ShapeValidity::Simple {
+            if self.validity_of(&shape.vertices) == ShapeValidity::Simple {
                 return (shape, ShapeValidity::Simple);
             }
         }
@@ -145,11 +160,7 @@ impl ObjectModel {
 
     /// Evaluates every candidate on `perturbation`.
     pub fn evaluate(&self, perturbation: &Perturbation, scratch: &mut Scratch) -> ShapeEvaluation {
-        self.evaluate_known(
-            perturbation,
-            shape_validity(&perturbation.vertices),
-            scratch,
-        )
+        self.evaluate_known(perturbation, self.validity_of(&perturbation.vertices), scratch)
     }
 
     /// [`ObjectModel::evaluate`] of a perturbation whose [`shape_validity`]

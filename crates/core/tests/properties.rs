@@ -310,6 +310,93 @@ proptest! {
 }
 
 proptest! {
+    #![proptest_config(ProptestConfig { cases: 400, ..ProptestConfig::default() })]
+
+    /// A perturbation's simplicity test limited to the edge pairs it moved
+    /// near enough to meet gives the full test's verdict: for noise from none
+    /// to far beyond the outline's features, on wobbly and axis-aligned
+    /// outlines, also when a vertex is moved exactly onto another edge.
+    #[test]
+    fn near_edge_pairs_give_the_full_simplicity_verdict(
+        n in 3usize..=64,
+        wobble in prop_oneof![Just(0.0), 0.0..5.0f64, 5.0..80.0f64],
+        seed in any::<u64>(),
+        spike in proptest::bool::weighted(0.1),
+        staircase in proptest::bool::weighted(0.3),
+        noise in prop_oneof![Just(0.0), 0.0..1.0f64, 1.0..30.0f64, 30.0..300.0f64],
+        onto_an_edge in proptest::bool::weighted(0.3),
+    ) {
+        use pushgrasp_core::geometry::{NearEdgePairs, is_self_intersecting};
+        use rand::{RngExt, SeedableRng};
+        let mut nominal = wobbly_outline(n, wobble, seed, spike);
+        if staircase {
+            // Axis-aligned steps, like the brackets: many exactly equal gaps.
+            for p in &mut nominal {
+                *p = Point::new((p.x / 8.0).round() * 8.0, (p.y / 8.0).round() * 8.0);
+            }
+        }
+        let near = NearEdgePairs::new(&nominal);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed.rotate_left(17));
+        let mut perturbed: Vec<Point> = nominal
+            .iter()
+            .map(|p| {
+                let (dx, dy) = (rng.random::<f64>() - 0.5, rng.random::<f64>() - 0.5);
+                Point::new(p.x + noise * dx, p.y + noise * dy)
+            })
+            .collect();
+        if onto_an_edge && n > 3 {
+            // The vertex after edge 1 lands on the middle of an edge it is no neighbour of.
+            let j = 3 + rng.random_range(0..n - 3);
+            let (c, d) = (perturbed[j % n], perturbed[(j + 1) % n]);
+            if (j + 1) % n != 1 {
+                perturbed[1] = Point::new(0.5 * (c.x + d.x), 0.5 * (c.y + d.y));
+            }
+        }
+        prop_assert_eq!(
+            near.is_self_intersecting(&nominal, &perturbed),
+            is_self_intersecting(&perturbed)
+        );
+    }
+}
+
+#[test]
+fn arms_pushed_together_until_they_touch_are_found() {
+    use pushgrasp_core::geometry::{NearEdgePairs, is_self_intersecting};
+    // A U whose arms' inner edges are 20 apart (x = 40 and x = 60).
+    let u = [
+        (0.0, 0.0),
+        (100.0, 0.0),
+        (100.0, 100.0),
+        (60.0, 100.0),
+        (60.0, 20.0),
+        (40.0, 20.0),
+        (40.0, 100.0),
+        (0.0, 100.0),
+    ]
+    .map(|(x, y)| Point::new(x, y));
+    let near = NearEdgePairs::new(&u);
+    for (shift, touches) in [(9.0, false), (10.0, true), (11.0, true)] {
+        // Each inner edge moves `shift` towards the other: they touch at 10.
+        let mut moved = u;
+        for i in [3, 4] {
+            moved[i].x -= shift;
+        }
+        for i in [5, 6] {
+            moved[i].x += shift;
+        }
+        assert_eq!(is_self_intersecting(&moved), touches, "{shift}");
+        assert_eq!(near.is_self_intersecting(&u, &moved), touches, "{shift}");
+    }
+    // A vertex that is not a number leaves the answer to the full test.
+    let mut broken = u;
+    broken[2].x = f64::NAN;
+    assert_eq!(
+        near.is_self_intersecting(&u, &broken),
+        is_self_intersecting(&broken)
+    );
+}
+
+proptest! {
     #![proptest_config(ProptestConfig { cases: 200, ..ProptestConfig::default() })]
 
     /// The edge-index searches (used for dense outlines) change no verdict:

@@ -15,7 +15,6 @@ use std::time::Instant;
 
 use pushgrasp_core::allocation::GraspSubset;
 use pushgrasp_core::mechanics::Scratch;
-use pushgrasp_core::plan::shape_validity;
 use pushgrasp_events::{EvalResult, Event, Message, Stage, WorkRequest};
 
 use crate::machine::{StageError, StageMachine};
@@ -109,7 +108,7 @@ impl BatchContext<'_> {
                 let validity = self
                     .known
                     .and_then(|v| v.get(j).copied())
-                    .unwrap_or_else(|| shape_validity(&perturbation.vertices));
+                    .unwrap_or_else(|| self.model.validity_of(&perturbation.vertices));
                 (perturbation, validity)
             };
             let evaluation = match (&batch.grasps, self.subset) {
