@@ -340,8 +340,28 @@ pub struct ObjectModel {
     /// Mechanics parameters.
     pub push: PushParams,
     /// The nominal outline's edge pairs by distance, which make the
-    /// simplicity test of its perturbations short.
-    pub(crate) near_edge_pairs: crate::geometry::NearEdgePairs,
+    /// simplicity test of its perturbations short; made on first use (only
+    /// the stages that draw perturbations need them).
+    pub(crate) near_edge_pairs: NearEdgePairsOnce,
+}
+
+/// [`crate::geometry::NearEdgePairs`] of a model's nominal outline, made once
+/// on first use. Equal for any two models: it is a function of `nominal`,
+/// which the models' comparison compares.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct NearEdgePairsOnce(std::sync::OnceLock<crate::geometry::NearEdgePairs>);
+
+impl NearEdgePairsOnce {
+    pub(crate) fn get(&self, nominal: &Polygon) -> &crate::geometry::NearEdgePairs {
+        self.0
+            .get_or_init(|| crate::geometry::NearEdgePairs::new(nominal.vertices()))
+    }
+}
+
+impl PartialEq for NearEdgePairsOnce {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
 }
 
 impl ObjectModel {
@@ -388,7 +408,6 @@ impl ObjectModel {
         };
         let gripper_width = params.gripper_width.resolve(nominal.max_diameter());
         let push = push_params(&params, &nominal, gripper_width);
-        let near_edge_pairs = crate::geometry::NearEdgePairs::new(nominal.vertices());
         Ok(ObjectModel {
             params,
             input,
@@ -400,7 +419,7 @@ impl ObjectModel {
             uncertainty,
             gripper_width,
             push,
-            near_edge_pairs,
+            near_edge_pairs: NearEdgePairsOnce::default(),
         })
     }
 }
@@ -425,7 +444,6 @@ impl ObjectModel {
         let nominal = Polygon::new(nominal)?;
         let coarse = Polygon::new(coarse)?;
         let push = push_params(&params, &nominal, gripper_width);
-        let near_edge_pairs = crate::geometry::NearEdgePairs::new(nominal.vertices());
         Ok(ObjectModel {
             params,
             input,
@@ -437,7 +455,7 @@ impl ObjectModel {
             uncertainty,
             gripper_width,
             push,
-            near_edge_pairs,
+            near_edge_pairs: NearEdgePairsOnce::default(),
         })
     }
 }

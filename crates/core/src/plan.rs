@@ -94,8 +94,8 @@ impl ObjectModel {
     /// pairs the perturbation moved near enough to meet
     /// ([`geometry::NearEdgePairs`]).
     pub fn validity_of(&self, vertices: &[Point]) -> ShapeValidity {
-        let nominal = self.nominal.vertices();
-        if self.near_edge_pairs.is_self_intersecting(nominal, vertices) {
+        let near = self.near_edge_pairs.get(&self.nominal);
+        if near.is_self_intersecting(self.nominal.vertices(), vertices) {
             ShapeValidity::SelfIntersecting
         } else if geometry::signed_area(vertices) <= 0.0 {
             ShapeValidity::Inverted
@@ -160,7 +160,11 @@ impl ObjectModel {
 
     /// Evaluates every candidate on `perturbation`.
     pub fn evaluate(&self, perturbation: &Perturbation, scratch: &mut Scratch) -> ShapeEvaluation {
-        self.evaluate_known(perturbation, self.validity_of(&perturbation.vertices), scratch)
+        self.evaluate_known(
+            perturbation,
+            self.validity_of(&perturbation.vertices),
+            scratch,
+        )
     }
 
     /// [`ObjectModel::evaluate`] of a perturbation whose [`shape_validity`]

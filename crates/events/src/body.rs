@@ -239,16 +239,23 @@ impl ObjectModel {
         event
     }
 
-    /// FNV-1a digest of the content (everything but the id itself).
+    /// FNV-1a digest of the content (everything but the id itself): of its
+    /// CBOR encoding with an empty `model_id`.
     pub fn digest(&self) -> String {
-        let mut bytes = Vec::new();
-        let content = ObjectModel {
-            model_id: String::new(),
-            ..self.clone()
+        // A model made by `from_model` has no id yet: its own bytes are the content's.
+        let blanked;
+        let content = if self.model_id.is_empty() {
+            self
+        } else {
+            blanked = ObjectModel {
+                model_id: String::new(),
+                ..self.clone()
+            };
+            &blanked
         };
-        if ciborium::into_writer(&content, &mut bytes).is_err() {
+        let Some(bytes) = crate::encode_value(content) else {
             return "unhashable".to_string();
-        }
+        };
         let mut hash: u64 = 0xcbf2_9ce4_8422_2325;
         for b in bytes {
             hash ^= u64::from(b);

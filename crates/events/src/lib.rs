@@ -215,6 +215,18 @@ pub fn encode(header: &Header, event: &Event) -> Vec<u8> {
     out
 }
 
+/// The CBOR bytes of any serialisable `value`, as `ciborium` writes them (by
+/// the crate's own encoder where it can); `None` if `value` does not
+/// serialise.
+pub(crate) fn encode_value<T: serde::Serialize>(value: &T) -> Option<Vec<u8>> {
+    let mut out = Vec::new();
+    if cbor_encode::write(value, &mut out).is_ok() {
+        return Some(out);
+    }
+    out.clear();
+    ciborium::into_writer(value, &mut out).ok().map(|()| out)
+}
+
 /// [`encode`] as `ciborium` writes it, for the tests that hold the fast encoder to the same
 /// bytes.
 #[doc(hidden)]

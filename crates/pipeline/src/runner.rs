@@ -607,12 +607,13 @@ pub fn run_in_process(
         })
         .ok_or(RunError::Lost("contour"))?;
     contour.finish().map_err(contour_fail)?;
-    let core_model = model.to_model().ok();
-    // The scene's perturbations are drawn once, for the opening scene and the final one.
-    let scene_model = match (&core_model, config.record_dir.is_some()) {
-        (Some(m), true) => Some((m, scene_perturbations(m))),
-        _ => None,
+    // The planner's model, for the scenes of a recording only. The scene's
+    // perturbations are drawn once, for the opening scene and the final one.
+    let core_model = match config.record_dir {
+        Some(_) => model.to_model().ok(),
+        None => None,
     };
+    let scene_model = core_model.as_ref().map(|m| (m, scene_perturbations(m)));
 
     // The model goes into every inbox before any stage thread runs. Sent
     // later, one receiver could react to it (a worker's results) before the
