@@ -15,12 +15,14 @@ use pushgrasp_events::{
     Allocation, EvalResult, Event, Message, PlanResult, Progress, Stage, Stop, StopReason,
 };
 
-use crate::machine::{StageError, StageMachine};
+use crate::machine::{SharedModel, StageError, StageMachine, planner_model};
 
 /// The aggregate stage's state machine.
 #[derive(Debug)]
 pub struct AggregateStage {
     state: Option<State>,
+    /// The planner's model offered for the next `ObjectModel` ([`planner_model`]).
+    offered: Option<(String, SharedModel)>,
     /// Emit a progress event every this many folded perturbations.
     progress_every: u64,
     finished: bool,
@@ -137,9 +139,16 @@ fn fold_next(state: &mut State, next: &EvalResult, out: &mut Vec<Event>) -> Resu
 
 impl AggregateStage {
     /// `progress_every = 0` picks about one event per 1% of the run.
+    /// Takes `offer` (a model id and its planner's model) for the next
+    /// `ObjectModel` of that id instead of reassembling it ([`planner_model`]).
+    pub(crate) fn offer_model(&mut self, offer: Option<(String, SharedModel)>) {
+        self.offered = offer;
+    }
+
     pub fn new(progress_every: u64) -> AggregateStage {
         AggregateStage {
             state: None,
+            offered: None,
             progress_every,
             finished: false,
             deadline_passed: false,
@@ -303,9 +312,7 @@ impl StageMachine for AggregateStage {
                 Ok(Vec::new())
             }
             Event::ObjectModel(m) => {
-                let model = m
-                    .to_model()
-                    .map_err(|e| StageError::InvalidModel(e.to_string()))?;
+                let model = planner_model(&mut self.offered, m)?;
                 let fold = if model.params.policy.is_fixed() {
                     Fold::Fixed(Aggregator::new(&model))
                 } else {

@@ -29,6 +29,8 @@ struct Memo {
     /// (`0.0 == -0.0`).
     request: Vec<u8>,
     model: ObjectModel,
+    /// The planner's model the event was made from.
+    planner: crate::machine::SharedModel,
 }
 
 impl ModelMemo {
@@ -52,6 +54,15 @@ impl ContourStage {
     /// The model built from the last request.
     pub fn model(&self) -> Option<&ObjectModel> {
         self.model.as_ref()
+    }
+
+    /// The planner's model behind [`ContourStage::model`], with its id (for
+    /// [`crate::Machine::offer_model`]).
+    pub fn planner_model(&self) -> Option<(&str, &crate::machine::SharedModel)> {
+        let memo = self.memo.as_ref()?;
+        let model = self.model.as_ref()?;
+        (memo.0.model.model_id == model.model_id)
+            .then(|| (model.model_id.as_str(), &memo.0.planner))
     }
 
     /// The last model built and its request (for the next run of a warm process).
@@ -93,6 +104,7 @@ impl StageMachine for ContourStage {
         self.memo = Some(ModelMemo(std::sync::Arc::new(Memo {
             request: key,
             model: event.clone(),
+            planner: std::sync::Arc::new(model),
         })));
         Ok(vec![Event::ObjectModel(Box::new(event))])
     }
@@ -192,6 +204,25 @@ mod tests {
         assert_eq!(got, model_of(&mut ContourStage::new(), &other));
         assert_ne!(got, memo.0.model);
         assert_eq!(second.memo().unwrap().0.model, got);
+    }
+
+    #[test]
+    fn the_planner_model_offered_is_the_one_the_event_reassembles_to() {
+        let req = request();
+        let mut stage = ContourStage::new();
+        let event = model_of(&mut stage, &req);
+        let (id, planner) = stage.planner_model().unwrap();
+        assert_eq!(id, event.model_id);
+        assert_eq!(**planner, event.to_model().unwrap());
+        // Offered for its id, it is taken as it is; for another id, the event's own is built.
+        let mut offer = Some((id.to_owned(), planner.clone()));
+        let taken = crate::machine::planner_model(&mut offer, &event).unwrap();
+        assert!(Arc::ptr_eq(&taken, planner));
+        assert!(offer.is_none(), "an offer is used once");
+        let mut stale = Some(("another model".to_owned(), planner.clone()));
+        let built = crate::machine::planner_model(&mut stale, &event).unwrap();
+        assert!(!Arc::ptr_eq(&built, planner));
+        assert_eq!(*built, **planner);
     }
 
     #[test]

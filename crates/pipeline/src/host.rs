@@ -68,6 +68,12 @@ impl<M: StageMachine> StageHost<M> {
         &self.machine
     }
 
+    /// The machine, to hand it what a driver knows before its inputs come
+    /// (see [`crate::Machine::offer_model`]); it changes none of its outputs.
+    pub fn machine_mut(&mut self) -> &mut M {
+        &mut self.machine
+    }
+
     /// Lets the machine work ahead while nothing waits for it
     /// ([`StageMachine::prepare`]); whether more of that work remains.
     pub fn prepare(&mut self) -> bool {

@@ -43,6 +43,31 @@ pub trait StageMachine {
     }
 }
 
+/// The planner's model of an `ObjectModel` event, built once and shared:
+/// the in-process runner offers every stage the model the contour stage
+/// built ([`crate::Machine::offer_model`]), so that each does not reassemble
+/// and validate its own copy from the event (`to_model`) in every run.
+pub type SharedModel = std::sync::Arc<pushgrasp_core::ObjectModel>;
+
+/// The planner's model for `event`: the one offered for its `model_id` if
+/// there is one (taken), otherwise the event's own, reassembled. The offer is
+/// the model the event was made from, so either way the stage plans with the
+/// same polygons, candidates and parameters (only `input_report`, what
+/// validation changed in the user's outline, is not in the event, and no
+/// stage reads it).
+pub(crate) fn planner_model(
+    offered: &mut Option<(String, SharedModel)>,
+    event: &pushgrasp_events::ObjectModel,
+) -> Result<SharedModel, StageError> {
+    match offered.take() {
+        Some((id, model)) if id == event.model_id => Ok(model),
+        _ => event
+            .to_model()
+            .map(std::sync::Arc::new)
+            .map_err(|e| StageError::InvalidModel(e.to_string())),
+    }
+}
+
 /// Stamps outgoing bodies with the producing stage's headers.
 #[derive(Debug, Clone)]
 pub struct Outbox {

@@ -34,7 +34,7 @@ use pushgrasp_events::{
     WorkIdle, WorkRequest,
 };
 
-use crate::machine::{StageError, StageMachine};
+use crate::machine::{SharedModel, StageError, StageMachine, planner_model};
 
 /// Tuning of the perturb stage.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -111,7 +111,9 @@ struct Round {
 #[derive(Debug)]
 pub struct PerturbStage {
     config: PerturbConfig,
-    model: Option<(String, pushgrasp_core::ObjectModel)>,
+    model: Option<(String, SharedModel)>,
+    /// The planner's model offered for the next `ObjectModel` ([`planner_model`]).
+    offered: Option<(String, SharedModel)>,
     next_k: u64,
     /// No perturbation at or after this is needed.
     limit: u64,
@@ -147,10 +149,17 @@ pub struct PerturbStage {
 }
 
 impl PerturbStage {
+    /// Takes `offer` (a model id and its planner's model) for the next
+    /// `ObjectModel` of that id instead of reassembling it ([`planner_model`]).
+    pub(crate) fn offer_model(&mut self, offer: Option<(String, SharedModel)>) {
+        self.offered = offer;
+    }
+
     pub fn new(config: PerturbConfig) -> PerturbStage {
         PerturbStage {
             config,
             model: None,
+            offered: None,
             next_k: 0,
             limit: 0,
             outstanding: BTreeMap::new(),
@@ -440,9 +449,7 @@ impl StageMachine for PerturbStage {
             Event::ObjectModel(m)
                 if self.model.as_ref().is_some_and(|(id, _)| *id == m.model_id) => {}
             Event::ObjectModel(m) => {
-                let model = m
-                    .to_model()
-                    .map_err(|e| StageError::InvalidModel(e.to_string()))?;
+                let model = planner_model(&mut self.offered, m)?;
                 self.limit = model.params.perturbations as u64;
                 self.adaptive = !model.params.policy.is_fixed();
                 self.model = Some((m.model_id.clone(), model));

@@ -606,14 +606,24 @@ pub fn run_in_process(
             _ => None,
         })
         .ok_or(RunError::Lost("contour"))?;
+    // The planner's model the contour stage built: every stage takes it
+    // instead of reassembling its own from the event (and so do the scenes).
+    let planner = contour
+        .machine()
+        .contour()
+        .and_then(|c| c.planner_model())
+        .map(|(id, m)| (id.to_owned(), m.clone()));
+    if let Some((id, planner)) = &planner {
+        for host in thread_hosts.iter_mut().flatten() {
+            host.machine_mut().offer_model(id, planner);
+        }
+    }
     contour.finish().map_err(contour_fail)?;
-    // The planner's model, for the scenes of a recording only. The scene's
-    // perturbations are drawn once, for the opening scene and the final one.
-    let core_model = match config.record_dir {
-        Some(_) => model.to_model().ok(),
-        None => None,
+    // The scene's perturbations are drawn once, for the opening scene and the final one.
+    let scene_model = match (&planner, config.record_dir.is_some()) {
+        (Some((_, m)), true) => Some((&**m, scene_perturbations(m))),
+        _ => None,
     };
-    let scene_model = core_model.as_ref().map(|m| (m, scene_perturbations(m)));
 
     // The model goes into every inbox before any stage thread runs. Sent
     // later, one receiver could react to it (a worker's results) before the

@@ -81,6 +81,28 @@ impl Machine {
         }
     }
 
+    /// Offers the planner's model of the `ObjectModel` event with id
+    /// `model_id` to a stage that reassembles one from that event (perturb,
+    /// worker, aggregate): it takes this one instead. The in-process runner
+    /// offers the contour stage's, the model the event was made from.
+    pub fn offer_model(&mut self, model_id: &str, model: &crate::machine::SharedModel) {
+        let offer = Some((model_id.to_owned(), model.clone()));
+        match self {
+            Machine::Perturb(m) => m.offer_model(offer),
+            Machine::Worker(m) => m.offer_model(offer),
+            Machine::Aggregate(m) => m.offer_model(offer),
+            Machine::Plan(_) | Machine::Contour(_) => {}
+        }
+    }
+
+    /// The contour stage, when this is its machine.
+    pub fn contour(&self) -> Option<&ContourStage> {
+        match self {
+            Machine::Contour(c) => Some(c),
+            _ => None,
+        }
+    }
+
     /// The plan result, when this is the plan's machine and it has one.
     pub fn plan_result(&self) -> Option<&PlanResult> {
         match self {

@@ -17,7 +17,7 @@ use pushgrasp_core::allocation::GraspSubset;
 use pushgrasp_core::mechanics::Scratch;
 use pushgrasp_events::{EvalResult, Event, Message, Stage, WorkRequest};
 
-use crate::machine::{StageError, StageMachine};
+use crate::machine::{SharedModel, StageError, StageMachine, planner_model};
 
 /// Evaluates the candidate grasps of each batch (all, or the batch's subset)
 /// on each perturbation it is given.
@@ -26,7 +26,9 @@ pub struct WorkerStage {
     instance: u32,
     /// Work requests kept open (the run's `leases_per_worker`, at least 1).
     requests_open: u32,
-    model: Option<(String, pushgrasp_core::ObjectModel)>,
+    model: Option<(String, SharedModel)>,
+    /// The planner's model offered for the next `ObjectModel` ([`planner_model`]).
+    offered: Option<(String, SharedModel)>,
     scratch: Scratch,
     /// Threads a batch is evaluated on (1: this thread only).
     eval_threads: usize,
@@ -40,6 +42,12 @@ pub struct WorkerStage {
 }
 
 impl WorkerStage {
+    /// Takes `offer` (a model id and its planner's model) for the next
+    /// `ObjectModel` of that id instead of reassembling it ([`planner_model`]).
+    pub(crate) fn offer_model(&mut self, offer: Option<(String, SharedModel)>) {
+        self.offered = offer;
+    }
+
     /// A worker that keeps `requests_open` work requests open (1: asks again
     /// only after each batch).
     pub fn new(instance: u32, requests_open: u32) -> WorkerStage {
@@ -47,6 +55,7 @@ impl WorkerStage {
             instance,
             requests_open: requests_open.max(1),
             model: None,
+            offered: None,
             scratch: Scratch::default(),
             eval_threads: 1,
             helper_scratch: Vec::new(),
@@ -156,9 +165,7 @@ impl StageMachine for WorkerStage {
                 Ok(Vec::new())
             }
             Event::ObjectModel(m) => {
-                let model = m
-                    .to_model()
-                    .map_err(|e| StageError::InvalidModel(e.to_string()))?;
+                let model = planner_model(&mut self.offered, m)?;
                 self.model = Some((m.model_id.clone(), model));
                 // Ready: ask for the first batch (and the next, when prefetching).
                 let ask = WorkRequest {
