@@ -314,14 +314,12 @@ impl NearEdgePairs {
         // Neighbours first, as `edges_conflict` tests them: they always share
         // a point, so no distance spares them.
         for i in 0..n - 1 {
-            let (p, shared) = (vertices[i], vertices[i + 1]);
             let q = vertices[if i + 2 >= n { i + 2 - n } else { i + 2 }];
-            if orient(p, shared, q) == 0.0 && (p - shared).dot(&(q - shared)) > 0.0 {
+            if folds_back(vertices[i], vertices[i + 1], q) {
                 return true;
             }
         }
-        let (shared, p, q) = (vertices[0], vertices[1], vertices[n - 1]);
-        if orient(p, shared, q) == 0.0 && (p - shared).dot(&(q - shared)) > 0.0 {
+        if folds_back(vertices[1], vertices[0], vertices[n - 1]) {
             return true;
         }
         // Then the other pairs near enough, with the full search's box test.
@@ -356,10 +354,20 @@ fn edges_conflict(vertices: &[Point], i: usize, j: usize) -> bool {
     if adjacent_after || adjacent_before {
         // Neighbours share one vertex; they are bad only if they overlap
         // along a common line (a fold-back spike).
-        let (shared, p, q) = if adjacent_after { (b, a, d) } else { (a, b, c) };
-        return orient(p, shared, q) == 0.0 && (p - shared).dot(&(q - shared)) > 0.0;
+        return if adjacent_after {
+            folds_back(a, b, d)
+        } else {
+            folds_back(b, a, c)
+        };
     }
     segments_intersect(a, b, c, d)
+}
+
+/// Whether the edges `p`-`shared` and `shared`-`q` overlap along a common
+/// line: the outline folds back on itself at `shared` (a spike).
+#[inline]
+fn folds_back(p: Point, shared: Point, q: Point) -> bool {
+    orient(p, shared, q) == 0.0 && (p - shared).dot(&(q - shared)) > 0.0
 }
 
 /// [`first_self_intersection`] through a uniform grid over the outline's bounding box.
