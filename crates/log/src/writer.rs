@@ -79,6 +79,15 @@ pub struct WriterOptions {
     /// sync (default `Some(1 s)`; `None` never syncs before `finish`). Costs one fsync (a few
     /// ms) per interval at most; protects flushed data against power loss, not just crashes.
     pub sync_interval: Option<Duration>,
+    /// Hand the file's bytes to the process's write-behind thread instead of
+    /// writing them on the caller's thread (default `false`). A flush, and a
+    /// chunk a write closes, then only queue the bytes, and
+    /// [`LogWriter::finish`] waits until the file holds all of them; a failed
+    /// write is reported by the next flush or by `finish`. What is queued is
+    /// lost if the process dies, so stage processes, whose logs must survive
+    /// their own crash, write directly. Without the thread (it could not be
+    /// started) the writer writes directly.
+    pub write_behind: bool,
     /// Header `library` string; default `pushgrasp-log/<version> mcap-rust/<version>`.
     pub library: Option<String>,
     /// Header `profile` string (default empty: no well-known profile).
@@ -93,6 +102,7 @@ impl Default for WriterOptions {
             chunk_size: 256 * 1024,
             flush_interval: Duration::from_secs(1),
             sync_interval: Some(Duration::from_secs(1)),
+            write_behind: false,
             library: None,
             profile: String::new(),
         }
@@ -154,10 +164,14 @@ pub(crate) fn mcap_options(
 /// Bytes reach the file on [`flush`](Write::flush) (mcap flushes after every
 /// chunk it closes on our flush), when the buffer passes `limit`, and when the
 /// sink is dropped (as a `BufWriter` does); a patch of bytes already in the
-/// file is written in place (`pwrite`).
+/// file is written in place (`pwrite`). With a [`write_behind::Target`],
+/// each of those writes is queued for the write-behind thread instead, in
+/// order.
 struct FileSink {
     /// `None` only once [`into_file`](Self::into_file) has taken it.
     file: Option<File>,
+    /// Where queued writes go, when the write-behind thread writes this file.
+    behind: Option<std::sync::Arc<write_behind::Target>>,
     /// Bytes from file offset `flushed` on, not yet in the file.
     buffer: Vec<u8>,
     flushed: u64,
@@ -172,8 +186,9 @@ static BUFFER_POOL: std::sync::Mutex<Vec<Vec<u8>>> = std::sync::Mutex::new(Vec::
 const POOLED_BUFFERS: usize = 16;
 
 impl FileSink {
-    /// A sink writing at `file`'s current position; `chunk_size` sizes the buffer.
-    fn new(mut file: File, chunk_size: u64) -> std::io::Result<FileSink> {
+    /// A sink writing at `file`'s current position; `chunk_size` sizes the buffer. With
+    /// `write_behind` (and a write-behind thread) the bytes are written by that thread.
+    fn new(mut file: File, chunk_size: u64, write_behind: bool) -> std::io::Result<FileSink> {
         let flushed = file.stream_position()?;
         // A chunk closes once it passes `chunk_size`, so its last message may take it past.
         // Reserved up front only up to 16 MiB: a larger chunk size grows the buffer as usual.
@@ -186,8 +201,13 @@ impl FileSink {
             .unwrap_or_default();
         buffer.clear();
         buffer.reserve(capacity);
+        let behind = match write_behind {
+            true => write_behind::Target::new(&file)?,
+            false => None,
+        };
         Ok(FileSink {
             file: Some(file),
+            behind,
             buffer,
             flushed,
             cursor: flushed,
@@ -199,20 +219,29 @@ impl FileSink {
         self.flushed + self.buffer.len() as u64
     }
 
-    /// Writes the buffer to the file (the file's own position is always `flushed`).
+    /// Writes the buffer to the file (the file's own position is always `flushed`),
+    /// or queues a copy of it.
     fn write_buffer(&mut self) -> std::io::Result<()> {
         if !self.buffer.is_empty() {
-            let file = self.file.as_mut().ok_or_else(closed)?;
-            file.write_all(&self.buffer)?;
+            match &self.behind {
+                Some(target) => target.write(self.flushed, self.buffer.clone())?,
+                None => {
+                    let file = self.file.as_mut().ok_or_else(closed)?;
+                    file.write_all(&self.buffer)?;
+                }
+            }
             self.flushed += self.buffer.len() as u64;
             self.buffer.clear();
         }
         Ok(())
     }
 
-    /// Flushes the buffer and returns the file.
+    /// Flushes the buffer and returns the file, once it holds every byte written.
     fn into_file(mut self) -> std::io::Result<File> {
         self.write_buffer()?;
+        if let Some(target) = &self.behind {
+            target.wait()?;
+        }
         self.file.take().ok_or_else(closed)
     }
 }
@@ -224,8 +253,14 @@ fn closed() -> std::io::Error {
 impl Drop for FileSink {
     fn drop(&mut self) {
         // Best effort, as `BufWriter`'s drop: a writer dropped without `finish` keeps
-        // what it wrote (after `into_file` the buffer is empty). Errors have nowhere to go.
-        let _ = self.write_buffer();
+        // what it wrote (after `into_file` the buffer is empty and nothing is queued).
+        // Errors have nowhere to go.
+        if self.file.is_some() {
+            let _ = self.write_buffer();
+            if let Some(target) = &self.behind {
+                let _ = target.wait();
+            }
+        }
         let buffer = std::mem::take(&mut self.buffer);
         if let Ok(mut pool) = BUFFER_POOL.lock()
             && pool.len() < POOLED_BUFFERS
@@ -250,12 +285,18 @@ impl Write for FileSink {
             self.buffer[at..at + inside].copy_from_slice(&buf[..inside]);
             self.buffer.extend_from_slice(&buf[inside..]);
         } else {
-            // A patch of bytes already in the file: written in place, without moving the
-            // file's position. At most up to the buffer's start, so the buffer stays ahead.
+            // A patch of bytes already in the file (or queued for it): written in place,
+            // without moving the file's position. At most up to the buffer's start, so
+            // the buffer stays ahead. A queued patch follows the bytes it patches.
             use std::os::unix::fs::FileExt;
             let n = buf.len().min((self.flushed - self.cursor) as usize);
-            let file = self.file.as_ref().ok_or_else(closed)?;
-            file.write_all_at(&buf[..n], self.cursor)?;
+            match &self.behind {
+                Some(target) => target.write(self.cursor, buf[..n].to_vec())?,
+                None => {
+                    let file = self.file.as_ref().ok_or_else(closed)?;
+                    file.write_all_at(&buf[..n], self.cursor)?;
+                }
+            }
             self.cursor += n as u64;
             return Ok(n);
         }
@@ -265,6 +306,122 @@ impl Write for FileSink {
 
     fn flush(&mut self) -> std::io::Result<()> {
         self.write_buffer()
+    }
+}
+
+/// The process's write-behind thread ([`WriterOptions::write_behind`]): one
+/// thread, started on first use, writes every queued buffer with `pwrite` at
+/// its offset, in the order queued. One queue for every file keeps each file's
+/// writes in order (a patch after the bytes it patches), and a wait returns
+/// once everything queued before it is written.
+mod write_behind {
+    use std::fs::File;
+    use std::os::unix::fs::FileExt;
+    use std::sync::mpsc::{self, Sender};
+    use std::sync::{Arc, Mutex, OnceLock};
+
+    enum Job {
+        Write {
+            target: Arc<Target>,
+            at: u64,
+            bytes: Vec<u8>,
+        },
+        /// Answered once every job queued before it is done.
+        Wait(Sender<()>),
+    }
+
+    /// A file the write-behind thread writes, and the first error it met there.
+    pub(super) struct Target {
+        file: File,
+        error: Mutex<Option<std::io::Error>>,
+    }
+
+    /// The queue, or `None` if the thread could not be started.
+    fn queue() -> Option<&'static Mutex<Sender<Job>>> {
+        static QUEUE: OnceLock<Option<Mutex<Sender<Job>>>> = OnceLock::new();
+        QUEUE
+            .get_or_init(|| {
+                let (sender, jobs) = mpsc::channel::<Job>();
+                std::thread::Builder::new()
+                    .name("log-writer".into())
+                    .spawn(move || {
+                        for job in jobs {
+                            match job {
+                                Job::Write { target, at, bytes } => target.write_now(at, &bytes),
+                                Job::Wait(done) => {
+                                    let _ = done.send(());
+                                }
+                            }
+                        }
+                    })
+                    .ok()
+                    .map(|_| Mutex::new(sender))
+            })
+            .as_ref()
+    }
+
+    fn gone() -> std::io::Error {
+        std::io::Error::other("the log write-behind thread is gone")
+    }
+
+    fn submit(job: Job) -> std::io::Result<()> {
+        let sent = queue()
+            .and_then(|q| q.lock().ok())
+            .is_some_and(|q| q.send(job).is_ok());
+        if sent { Ok(()) } else { Err(gone()) }
+    }
+
+    impl Target {
+        /// A target for `file` (a second handle to it), or `None` without the thread.
+        pub(super) fn new(file: &File) -> std::io::Result<Option<Arc<Target>>> {
+            if queue().is_none() {
+                return Ok(None);
+            }
+            Ok(Some(Arc::new(Target {
+                file: file.try_clone()?,
+                error: Mutex::new(None),
+            })))
+        }
+
+        /// Queues `bytes` for offset `at`; fails if an earlier write failed.
+        pub(super) fn write(self: &Arc<Self>, at: u64, bytes: Vec<u8>) -> std::io::Result<()> {
+            self.check()?;
+            submit(Job::Write {
+                target: self.clone(),
+                at,
+                bytes,
+            })
+        }
+
+        /// Returns once every write queued for this file is made; fails if one failed.
+        pub(super) fn wait(&self) -> std::io::Result<()> {
+            let (done, answer) = mpsc::channel();
+            submit(Job::Wait(done))?;
+            answer.recv().map_err(|_| gone())?;
+            self.check()
+        }
+
+        /// On the thread: writes unless an earlier write of this file failed.
+        fn write_now(&self, at: u64, bytes: &[u8]) {
+            let Ok(mut error) = self.error.lock() else {
+                return;
+            };
+            if error.is_none()
+                && let Err(e) = self.file.write_all_at(bytes, at)
+            {
+                *error = Some(e);
+            }
+        }
+
+        fn check(&self) -> std::io::Result<()> {
+            match self.error.lock() {
+                Ok(error) => match error.as_ref() {
+                    Some(e) => Err(std::io::Error::new(e.kind(), e.to_string())),
+                    None => Ok(()),
+                },
+                Err(_) => Err(std::io::Error::other("a log write-behind write panicked")),
+            }
+        }
     }
 }
 
@@ -455,7 +612,9 @@ impl LogWriter {
         )
         // Chunks are written in place and patched inside the sink's buffer (see `FileSink`).
         .disable_seeking(false)
-        .create(FileSink::new(file, options.chunk_size).map_err(io_err(&path))?)?;
+        .create(
+            FileSink::new(file, options.chunk_size, options.write_behind).map_err(io_err(&path))?,
+        )?;
         // Metadata closes the open chunk, so it goes first: before any schema or channel.
         inner.write_metadata(&Metadata {
             name: RUN_INFO.to_owned(),
@@ -753,13 +912,15 @@ mod tests {
         fn the_sink_writes_what_a_cursor_holds(
             prefix in proptest::collection::vec(any::<u8>(), 0..100),
             ops in proptest::collection::vec(op(), 0..40),
+            write_behind in any::<bool>(),
         ) {
             let dir = tempfile::tempdir().unwrap();
             let path = dir.path().join("sink.bin");
             let mut file = std::fs::File::create(&path).unwrap();
             file.write_all(&prefix).unwrap();
             // A small chunk size, so the buffer's limit is passed and patches reach the file.
-            let mut sink = FileSink::new(file, 16 * 1024).unwrap();
+            let mut sink = FileSink::new(file, 16 * 1024, write_behind).unwrap();
+            prop_assert_eq!(sink.behind.is_some(), write_behind);
             let mut model = Cursor::new(prefix.clone());
             model.seek(SeekFrom::End(0)).unwrap();
             for op in ops {
@@ -788,21 +949,39 @@ mod tests {
 
     #[test]
     fn a_sink_dropped_without_into_file_keeps_what_was_written() {
+        for write_behind in [false, true] {
+            let dir = tempfile::tempdir().unwrap();
+            let path = dir.path().join("sink.bin");
+            let file = std::fs::File::create(&path).unwrap();
+            let mut sink = FileSink::new(file, 1024, write_behind).unwrap();
+            sink.write_all(b"header").unwrap();
+            sink.flush().unwrap();
+            // A patch of bytes already handed on (to the file or its queue).
+            sink.seek(SeekFrom::Start(0)).unwrap();
+            sink.write_all(b"H").unwrap();
+            drop(sink);
+            assert_eq!(std::fs::read(&path).unwrap(), b"Header", "{write_behind}");
+        }
+    }
+
+    #[test]
+    fn a_failed_queued_write_is_reported_by_into_file() {
+        // A file opened read-only: `pwrite` fails on the write-behind thread.
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("sink.bin");
-        let mut sink = FileSink::new(std::fs::File::create(&path).unwrap(), 1024).unwrap();
-        sink.write_all(b"header").unwrap();
-        sink.seek(SeekFrom::Start(0)).unwrap();
-        sink.write_all(b"H").unwrap();
-        drop(sink);
-        assert_eq!(std::fs::read(&path).unwrap(), b"Header");
+        std::fs::write(&path, b"").unwrap();
+        let file = std::fs::File::open(&path).unwrap();
+        let mut sink = FileSink::new(file, 1024, true).unwrap();
+        sink.write_all(b"bytes").unwrap();
+        sink.flush().unwrap();
+        assert!(sink.into_file().is_err());
     }
 
     #[test]
     fn a_seek_past_the_end_is_refused() {
         let dir = tempfile::tempdir().unwrap();
         let file = std::fs::File::create(dir.path().join("sink.bin")).unwrap();
-        let mut sink = FileSink::new(file, 1024).unwrap();
+        let mut sink = FileSink::new(file, 1024, false).unwrap();
         sink.write_all(b"abc").unwrap();
         assert!(sink.seek(SeekFrom::Start(4)).is_err());
         assert!(sink.seek(SeekFrom::Current(-4)).is_err());

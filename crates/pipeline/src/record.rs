@@ -181,12 +181,40 @@ impl std::fmt::Debug for Recorder {
 }
 
 impl Recorder {
-    /// Creates `dir/<run-id>/<stage>[-<instance>].mcap`.
+    /// Creates `dir/<run-id>/<stage>[-<instance>].mcap`, written on the
+    /// caller's thread: what a flush writes is in the file even if the
+    /// process is killed right after.
     pub fn create(
         dir: &Path,
         info: &RunInfo,
         stage: Stage,
         instance: Option<u32>,
+    ) -> Result<Recorder, pushgrasp_log::Error> {
+        Self::create_with(dir, info, stage, instance, false)
+    }
+
+    /// [`Recorder::create`] for a worker of an in-process run: its log's
+    /// bytes are written by the process's write-behind thread
+    /// ([`WriterOptions::write_behind`]), so that the thread evaluating
+    /// grasps does not also copy its results into the page cache, and
+    /// [`Recorder::finish`] returns once they are all in the file. A process
+    /// killed mid-run loses what is still queued: at most that run's
+    /// recording, which the whole run shares.
+    pub fn create_behind(
+        dir: &Path,
+        info: &RunInfo,
+        stage: Stage,
+        instance: Option<u32>,
+    ) -> Result<Recorder, pushgrasp_log::Error> {
+        Self::create_with(dir, info, stage, instance, true)
+    }
+
+    fn create_with(
+        dir: &Path,
+        info: &RunInfo,
+        stage: Stage,
+        instance: Option<u32>,
+        write_behind: bool,
     ) -> Result<Recorder, pushgrasp_log::Error> {
         let instance_name = instance.map(|i| i.to_string());
         let log = StageLog::new(&info.run_id, stage.name(), instance_name.as_deref())?;
@@ -201,6 +229,7 @@ impl Recorder {
         // Flushed chunks survive a killed process (they are in the page cache);
         // fsync only adds power-loss safety, at several milliseconds per file.
         options.sync_interval = None;
+        options.write_behind = write_behind;
         let writer = LogWriter::create(dir, &log, &run_info_map(info, stage, instance), options)?;
         Ok(Recorder {
             writer,

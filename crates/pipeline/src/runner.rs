@@ -99,15 +99,18 @@ fn recorder(
     stage: Stage,
     instance: Option<u32>,
 ) -> Result<Option<Recorder>, RunError> {
-    match &config.record_dir {
-        None => Ok(None),
-        Some(dir) => Recorder::create(dir, &config.run_info, stage, instance)
-            .map(Some)
-            .map_err(|source| RunError::Record {
-                stage: stage.name(),
-                source,
-            }),
-    }
+    let Some(dir) = &config.record_dir else {
+        return Ok(None);
+    };
+    // A worker's thread is the run's critical path: its log is written behind it.
+    let created = match stage {
+        Stage::Worker => Recorder::create_behind(dir, &config.run_info, stage, instance),
+        _ => Recorder::create(dir, &config.run_info, stage, instance),
+    };
+    created.map(Some).map_err(|source| RunError::Record {
+        stage: stage.name(),
+        source,
+    })
 }
 
 /// The plan loop's inbox. Every message a stage sends the plan is queued in
