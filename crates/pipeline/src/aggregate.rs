@@ -138,13 +138,13 @@ fn fold_next(state: &mut State, next: &EvalResult, out: &mut Vec<Event>) -> Resu
 }
 
 impl AggregateStage {
-    /// `progress_every = 0` picks about one event per 1% of the run.
     /// Takes `offer` (a model id and its planner's model) for the next
     /// `ObjectModel` of that id instead of reassembling it ([`planner_model`]).
     pub(crate) fn offer_model(&mut self, offer: Option<(String, SharedModel)>) {
         self.offered = offer;
     }
 
+    /// `progress_every = 0` picks about one event per 1% of the run.
     pub fn new(progress_every: u64) -> AggregateStage {
         AggregateStage {
             state: None,

@@ -198,8 +198,8 @@ impl Recorder {
     /// ([`WriterOptions::write_behind`]), so that the thread evaluating
     /// grasps does not also copy its results into the page cache, and
     /// [`Recorder::finish`] returns once they are all in the file. A process
-    /// killed mid-run loses what is still queued: at most that run's
-    /// recording, which the whole run shares.
+    /// killed mid-run loses what is still queued, as well as the run itself,
+    /// whose every stage is in that process.
     pub fn create_behind(
         dir: &Path,
         info: &RunInfo,
