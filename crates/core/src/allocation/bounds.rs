@@ -80,6 +80,50 @@ pub fn kl_upper(successes: u64, n: u64, beta: f64) -> f64 {
     hi
 }
 
+/// Whether `100 kl_upper(successes, n, beta) > floor` holds for certain,
+/// decided without solving for the bound: `false` means "maybe not", and the
+/// caller then computes the bound. The pruning policies compare most upper
+/// bounds with a floor they are far from, and one divergence costs two
+/// logarithms where the solve costs about twelve.
+///
+/// Why `true` is sound: the solver's answer `hi` is never below `p = s/n`,
+/// and is either the Pinsker end `min(p + sqrt(level / 2), 1)`, or 1, or a
+/// point where the computed `kl(p, hi)` exceeds `level = beta / n`. With
+/// `t` just above `floor / 100`, below both 1 and the Pinsker end, and
+/// `kl(p, t)` below `level` by far more than the rounding of two
+/// divergences, `kl` increasing on `(p, 1)` puts `hi` above `t`.
+///
+/// ```
+/// use pushgrasp_core::allocation::bounds::{kl_upper, upper_exceeds};
+/// assert!(upper_exceeds(30, 100, 3.0, 35.0));
+/// assert!(100.0 * kl_upper(30, 100, 3.0) > 35.0);
+/// // Near the bound (about 45.9 here) it gives no answer.
+/// assert!(!upper_exceeds(30, 100, 3.0, 45.9));
+/// ```
+pub fn upper_exceeds(successes: u64, n: u64, beta: f64, floor: f64) -> bool {
+    if n == 0 {
+        // The bound is 1.
+        return floor < 100.0;
+    }
+    if floor.is_nan() || floor <= 0.0 {
+        return false;
+    }
+    // Exactly as `kl_upper` computes them.
+    let p = successes as f64 / n as f64;
+    let level = beta / n as f64;
+    if 100.0 * p > floor {
+        // The bound is at least p, and multiplying by 100 keeps the order.
+        return true;
+    }
+    let pinsker = (p + (0.5 * level).sqrt()).min(1.0);
+    // Above floor / 100 by far more than its rounding, so 100 t > floor too.
+    let t = floor / 100.0 * (1.0 + 1e-12);
+    if t >= 1.0 || t >= pinsker || pinsker.is_nan() {
+        return false;
+    }
+    bernoulli_kl(p, t) < level * (1.0 - 1e-9) - 1e-12
+}
+
 /// The smallest `q <= s/n` with `n kl(s/n, q) <= beta` (0 when `n = 0`).
 pub fn kl_lower(successes: u64, n: u64, beta: f64) -> f64 {
     if n == 0 {
@@ -131,6 +175,41 @@ mod tests {
                 }
             }
         }
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(4000))]
+        /// The certificate never claims what the solved bound does not give.
+        #[test]
+        fn upper_exceeds_only_when_the_bound_does(
+            n in proptest::prop_oneof![0u64..20, 20u64..2000, 2000u64..200_000],
+            share in 0.0..=1.0f64,
+            beta in proptest::prop_oneof![0.001..0.1f64, 0.1..50.0f64],
+            floor in proptest::prop_oneof![0.0..=100.0f64, -1.0..101.0f64],
+            near in proptest::bool::ANY,
+            offset in -1e-6..1e-6f64,
+        ) {
+            let s = ((n as f64) * share).round() as u64;
+            let bound = 100.0 * kl_upper(s, n, beta);
+            // Also floors right at the bound, on either side, where rounding decides.
+            let floor = if near { bound * (1.0 + offset) } else { floor };
+            if upper_exceeds(s, n, beta, floor) {
+                proptest::prop_assert!(bound > floor, "s={s} n={n} beta={beta}: {bound} vs {floor}");
+            }
+        }
+    }
+
+    #[test]
+    fn upper_exceeds_answers_far_from_the_bound_only() {
+        let bound = 100.0 * kl_upper(300, 1000, 3.0);
+        assert!(upper_exceeds(300, 1000, 3.0, 29.0), "below the estimate");
+        assert!(upper_exceeds(300, 1000, 3.0, bound - 0.5));
+        assert!(!upper_exceeds(300, 1000, 3.0, bound + 1e-6));
+        assert!(!upper_exceeds(300, 1000, 3.0, bound));
+        assert!(upper_exceeds(0, 0, 3.0, 99.0) && !upper_exceeds(0, 0, 3.0, 100.0));
+        // No successes, a tiny level: the floor at the bound itself is no certainty.
+        let tight = 100.0 * kl_upper(0, 5, 0.001);
+        assert!(!upper_exceeds(0, 5, 0.001, tight));
     }
 
     #[test]

@@ -538,6 +538,23 @@ impl Allocator {
         self.upper_bound[i]
     }
 
+    /// Whether grasp `i`'s upper bound exceeds `floor`, computing (and
+    /// keeping) the bound only when [`bounds::upper_exceeds`] cannot tell:
+    /// the same answer as `upper(i) > floor` after `refresh_bounds`, so the
+    /// decisions are too. The pruning policy's tests ask this of every
+    /// survivor each round, and most are far from the floor.
+    fn upper_exceeds(&mut self, i: usize, floor: f64) -> bool {
+        if self.stale[i] {
+            let (s, n) = (self.stats.successes[i], self.stats.evaluations[i]);
+            if bounds::upper_exceeds(s, n, self.beta, floor) {
+                return true;
+            }
+            self.upper_bound[i] = 100.0 * kl_upper(s, n, self.beta);
+            self.stale[i] = false;
+        }
+        self.upper_bound[i] > floor
+    }
+
     /// The highest `Q` among `candidates` (lowest index on ties).
     fn empirical_best(&self, candidates: impl Iterator<Item = usize>) -> (usize, f64) {
         let mut best = (0, f64::NEG_INFINITY);
@@ -608,14 +625,17 @@ impl Allocator {
 
     /// Whether `best`'s lower bound is within `epsilon` of the upper bound of
     /// every other grasp in `others`.
-    fn separated(&self, best: usize, others: impl Iterator<Item = usize>) -> bool {
+    fn separated(&mut self, best: usize, others: impl Iterator<Item = usize>) -> bool {
         let Some((epsilon, _)) = self.policy.separation() else {
             return false;
         };
         let floor = self.lower(best) + epsilon;
-        others
-            .filter(|&i| i != best)
-            .all(|i| self.upper(i) <= floor)
+        for i in others.filter(|&i| i != best) {
+            if self.upper_exceeds(i, floor) {
+                return false;
+            }
+        }
+        true
     }
 
     /// The `count` grasps with the highest `score` (lowest index on ties), ascending.
@@ -635,7 +655,13 @@ impl Allocator {
         if matches!(self.policy, Policy::Fixed) || round == 0 {
             return Ok(None);
         }
-        self.refresh_bounds();
+        // Pruning compares upper bounds with a floor, which mostly needs no
+        // bound solved (`upper_exceeds`); every other policy ranks by them.
+        if matches!(self.policy, Policy::Prune { .. }) {
+            self.refresh_lower_bounds();
+        } else {
+            self.refresh_bounds();
+        }
         let fixed = (self.limit * self.grasps as u64) as f64;
         if let Some(budget) = self.policy.budget()
             && self.committed_evaluations() as f64 >= budget * fixed
@@ -657,7 +683,8 @@ impl Allocator {
                     .map(|&i| self.lower(i))
                     .fold(f64::NEG_INFINITY, f64::max);
                 for &i in &survivors {
-                    if self.upper(i) < floor {
+                    // `upper < floor`, the bound solved only where it is near the floor.
+                    if !self.upper_exceeds(i, floor) && self.upper(i) < floor {
                         self.survivors[i] = false;
                         self.survivor_best = None;
                         self.pruned_after_round[i] = Some(round - 1);
