@@ -559,12 +559,13 @@ mod tests {
         drop(node);
         // The two helper threads the callers gave up on may now create their "stuck" nodes
         // too, and drop them as soon as they find no receiver: until then the prefix is in
-        // use (a CI run saw both alive). Wait for them, within the creation limit.
+        // use (a CI run saw both alive, and another one of them still nameless, `""`, in the
+        // middle of its creation). Wait for them, within the creation limit.
         let waited = std::time::Instant::now();
         loop {
             match crate::cleanup_prefix(&cfg) {
                 Err(IpcError::PrefixInUse { alive, .. })
-                    if alive.iter().all(|node| node == "stuck")
+                    if alive.iter().all(|node| node == "stuck" || node.is_empty())
                         && waited.elapsed() < NODE_CREATION_LIMIT =>
                 {
                     std::thread::sleep(Duration::from_millis(20));
