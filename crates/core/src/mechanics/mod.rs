@@ -388,32 +388,22 @@ pub fn evaluate_shape(
     pending.sort_unstable();
     for same_edge in pending.chunk_by(|a, b| a.0 == b.0) {
         let edge = same_edge[0].0 as usize;
-        if let Some(index) = part.index() {
+        // Without an edge frame: through the part's edge index, or, for a few
+        // verdicts only, by scanning the part's edges directly.
+        let index = part.index();
+        if index.is_some() || same_edge.len() <= closure::FRAMELESS_UP_TO_VERDICTS {
             for &(edge, candidate, slot) in same_edge {
-                let verdict = closure_verdict_indexed(
-                    index,
-                    part,
-                    edge as usize,
-                    &geometries[slot as usize],
-                    params.friction,
-                    params.tolerance,
-                    closure,
-                );
+                let (push, edge_at) = (&geometries[slot as usize], edge as usize);
+                let (friction, tolerance) = (params.friction, params.tolerance);
+                let verdict = match index {
+                    Some(index) => closure_verdict_indexed(
+                        index, part, edge_at, push, friction, tolerance, closure,
+                    ),
+                    None => {
+                        closure_verdict_frameless(part, edge_at, push, friction, tolerance, closure)
+                    }
+                };
                 out[candidate as usize] = closed(edge, verdict);
-            }
-            continue;
-        }
-        if same_edge.len() <= closure::FRAMELESS_UP_TO_VERDICTS {
-            for &(edge, index, slot) in same_edge {
-                let verdict = closure_verdict_frameless(
-                    part,
-                    edge as usize,
-                    &geometries[slot as usize],
-                    params.friction,
-                    params.tolerance,
-                    closure,
-                );
-                out[index as usize] = closed(edge, verdict);
             }
             continue;
         }
