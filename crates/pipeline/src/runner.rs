@@ -268,9 +268,10 @@ fn stage_loop(
     routes: Routes,
     cancel: Arc<AtomicBool>,
     clock: Option<DriverInputs>,
+    spin: Option<Duration>,
 ) -> Result<(), RunError> {
     let plan = routes.plan.clone();
-    let outcome = run_stages(hosts, inbox, routes, &cancel, clock);
+    let outcome = run_stages(hosts, inbox, routes, &cancel, clock, spin);
     if outcome.is_err() {
         // Not the cancel flag: that one means the user cancelled.
         plan.shutdown();
@@ -314,6 +315,7 @@ fn run_stages(
     routes: Routes,
     cancel: &AtomicBool,
     mut clock: Option<DriverInputs>,
+    spin: Option<Duration>,
 ) -> Result<(), RunError> {
     let mut has_model = false;
     let mut next_tick = Instant::now() + TICK;
@@ -333,6 +335,8 @@ fn run_stages(
                 Err(TryRecvError::Empty) => None,
                 Err(TryRecvError::Disconnected) => break,
             }
+        } else if let Some(mail) = spin.and_then(|limit| poll_for(&inbox, limit)) {
+            Some(mail)
         } else {
             match inbox.recv_timeout(wait) {
                 Ok(mail) => Some(mail),
@@ -396,6 +400,29 @@ fn run_stages(
             .map_err(|source| RunError::Stage { stage, source })?;
     }
     Ok(())
+}
+
+/// Mail that arrives within `limit`, watched for without sleeping; `None`
+/// if none came (or every sender is gone), for the caller to wait as usual.
+///
+/// A sleeping receiver costs its sender a futex wake and itself the
+/// scheduler's wake-up latency, tens of microseconds on this 2-core machine,
+/// twice per adaptive round and worker; polling costs neither.
+fn poll_for(inbox: &Receiver<Mail>, limit: Duration) -> Option<Mail> {
+    let until = Instant::now() + limit;
+    loop {
+        // The clock is read once per batch of polls: it costs more than one.
+        for _ in 0..64 {
+            match inbox.try_recv() {
+                Ok(mail) => return Some(mail),
+                Err(TryRecvError::Empty) => std::hint::spin_loop(),
+                Err(TryRecvError::Disconnected) => return None,
+            }
+        }
+        if Instant::now() >= until {
+            return None;
+        }
+    }
 }
 
 /// Perturbations drawn in the Foxglove scene of a recording.
@@ -493,15 +520,33 @@ fn take_plan_mail(
 /// went from 3.2x to 3.7x faster than `fixed`. Perturb and aggregate alone
 /// on thread 0, with every worker on a thread of its own, was slower with
 /// two workers as well.
+///
+/// Thread 0 takes the model in the order perturb, worker 0, aggregate: the
+/// aggregate decides round 0 as the model arrives, and its decision must
+/// find worker 0's requests already parked, or every lease of round 0 goes
+/// to the workers of other threads while worker 0 idles.
+///
+/// With several threads, none more than the cores, an adaptive run's
+/// threads poll their inboxes for [`ROUND_POLL`] before they sleep (see
+/// [`poll_for`]): each round ends with every thread waiting for another.
+/// A `fixed` run has more threads than cores and no rounds: it never polls.
 struct Layout {
     threads: usize,
     perturb: usize,
     aggregate: usize,
     workers: Vec<usize>,
+    poll: Option<Duration>,
 }
 
+/// How long a thread of an adaptive run polls before it sleeps: longer than
+/// a round's hand-offs and the aggregate's decision, short enough that a
+/// run that waits for something else (a lease timeout) does not burn a core.
+/// On `bench --adaptive in-process` 2 workers went from 1.19x to 1.38x
+/// faster than 1; 1,000 us gained nothing more.
+const ROUND_POLL: Duration = Duration::from_micros(200);
+
 impl Layout {
-    fn new(adaptive: bool, workers: u32) -> Layout {
+    fn new(adaptive: bool, workers: u32, cores: usize) -> Layout {
         let workers = workers.max(1) as usize;
         if adaptive {
             Layout {
@@ -509,6 +554,7 @@ impl Layout {
                 perturb: 0,
                 aggregate: 0,
                 workers: (0..workers).collect(),
+                poll: (workers > 1 && workers <= cores).then_some(ROUND_POLL),
             }
         } else {
             Layout {
@@ -516,6 +562,7 @@ impl Layout {
                 perturb: 1,
                 aggregate: 0,
                 workers: (2..2 + workers).collect(),
+                poll: None,
             }
         }
     }
@@ -532,7 +579,8 @@ pub fn run_in_process(
     let workers = config.workers.max(1);
     let run_dir = config.record_dir.as_ref().map(|d| d.join(&run_id));
 
-    let layout = Layout::new(!request.params.policy.is_fixed(), workers);
+    let cores = thread::available_parallelism().map_or(1, |n| n.get());
+    let layout = Layout::new(!request.params.policy.is_fixed(), workers, cores);
     let mut inboxes = Vec::new();
     let mut receivers = Vec::new();
     for _ in 0..layout.threads {
@@ -564,11 +612,12 @@ pub fn run_in_process(
     let mut contour = host(Stage::Contour, None)?;
     let mut thread_hosts: Vec<Vec<StageHost<Machine>>> =
         (0..layout.threads).map(|_| Vec::new()).collect();
+    // In this order on a shared thread (see `Layout`).
     thread_hosts[layout.perturb].push(host(Stage::Perturb, None)?);
-    thread_hosts[layout.aggregate].push(host(Stage::Aggregate, None)?);
     for (w, &thread) in (0..workers).zip(&layout.workers) {
         thread_hosts[thread].push(host(Stage::Worker, Some(w))?);
     }
+    thread_hosts[layout.aggregate].push(host(Stage::Aggregate, None)?);
 
     let plan_fail = |source: HostError| RunError::Stage {
         stage: "plan",
@@ -639,7 +688,7 @@ pub fn run_in_process(
         |scope| -> Result<(PlanResult, Option<StopReason>), RunError> {
             let mut handles = Vec::new();
             for (thread, (hosts, rx)) in thread_hosts.into_iter().zip(receivers).enumerate() {
-                let (r, s) = (routes.clone(), config.cancel.clone());
+                let (r, s, poll) = (routes.clone(), config.cancel.clone(), layout.poll);
                 // The perturb stage's thread keeps the lease clock.
                 let clock =
                     (thread == layout.perturb).then(|| DriverInputs::new(&run_id, Stage::Perturb));
@@ -654,7 +703,7 @@ pub fn run_in_process(
                     .join("+");
                 match thread::Builder::new()
                     .name(name)
-                    .spawn_scoped(scope, move || stage_loop(hosts, rx, r, s, clock))
+                    .spawn_scoped(scope, move || stage_loop(hosts, rx, r, s, clock, poll))
                 {
                     Ok(handle) => handles.push(handle),
                     Err(_) => {
@@ -770,4 +819,47 @@ pub fn run_in_process(
         run_dir,
         stop,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn polling_takes_mail_already_queued_and_gives_up_on_an_empty_or_closed_inbox() {
+        let (tx, rx) = mpsc::channel();
+        tx.send(Mail::Shutdown).expect("the receiver is alive");
+        assert!(matches!(
+            poll_for(&rx, Duration::ZERO),
+            Some(Mail::Shutdown)
+        ));
+        assert!(poll_for(&rx, Duration::from_micros(50)).is_none());
+        drop(tx);
+        assert!(poll_for(&rx, Duration::from_secs(60)).is_none());
+    }
+
+    #[test]
+    fn polling_sees_mail_sent_while_it_polls() {
+        let (tx, rx) = mpsc::channel();
+        let sender = thread::spawn(move || {
+            thread::sleep(Duration::from_millis(5));
+            tx.send(Mail::Shutdown).expect("the receiver is alive");
+            tx
+        });
+        // Far longer than the sender needs, so the test cannot time out on a busy host;
+        // it returns as soon as the mail is in.
+        assert!(matches!(
+            poll_for(&rx, Duration::from_secs(60)),
+            Some(Mail::Shutdown)
+        ));
+        drop(sender.join().expect("the sender does not panic"));
+    }
+
+    #[test]
+    fn only_an_adaptive_run_with_a_core_per_thread_polls() {
+        assert_eq!(Layout::new(true, 2, 2).poll, Some(ROUND_POLL));
+        assert_eq!(Layout::new(true, 1, 2).poll, None);
+        assert_eq!(Layout::new(true, 4, 2).poll, None);
+        assert_eq!(Layout::new(false, 2, 8).poll, None);
+    }
 }
