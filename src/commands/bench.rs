@@ -801,12 +801,37 @@ fn run_adaptive(args: &BenchArgs, mode: AdaptiveMode) -> Result<()> {
         ),
         _ => None,
     };
+    // Per case as well: the sum is dominated by the few parts a policy
+    // cannot prune (long_strip's tied grasps), whose runs are fixed runs.
+    let case_scaling = (args.threads.len() > 1).then(|| {
+        let (first, last) = (
+            args.threads[0].max(1),
+            args.threads[args.threads.len() - 1].max(1),
+        );
+        let time_of = |c: &AdaptiveCase, workers| {
+            cases
+                .iter()
+                .find(|o| o.workers == workers && o.shape == c.shape && o.seed == c.seed)
+                .map(|o| o.adaptive_s)
+        };
+        let ratios: Vec<f64> = cases
+            .iter()
+            .filter(|c| c.workers == first)
+            .filter_map(|c| Some(c.adaptive_s / time_of(c, last)?))
+            .collect();
+        if ratios.is_empty() {
+            f64::NAN
+        } else {
+            median(ratios)
+        }
+    });
     if args.json {
         println!(
             "{}",
             serde_json::to_string_pretty(&serde_json::json!({
                 "policy": base.policy.to_string(), "cases": cases, "summary": summary,
-                "adaptive_scaling": scaling, "load_average": load_average(),
+                "adaptive_scaling": scaling, "adaptive_scaling_median": case_scaling,
+                "load_average": load_average(),
             }))?
         );
     } else {
@@ -821,12 +846,13 @@ fn run_adaptive(args: &BenchArgs, mode: AdaptiveMode) -> Result<()> {
                 100.0 * s["same_best"].as_f64().unwrap_or(f64::NAN)
             );
         }
-        if let Some(r) = scaling {
+        if let (Some(r), Some(m)) = (scaling, case_scaling) {
             println!(
-                "adaptive runs: {} worker(s) {:.2}x faster than {} (sum of medians)",
+                "adaptive runs: {} worker(s) {:.2}x faster than {} (median of the cases; sum of medians {:.2}x)",
                 args.threads.last().copied().unwrap_or(1),
-                r,
-                args.threads[0]
+                m,
+                args.threads[0],
+                r
             );
         }
         if let Some(load) = load_average() {
