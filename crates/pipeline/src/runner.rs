@@ -23,7 +23,7 @@ use pushgrasp_events::{
 };
 
 use crate::host::{HostError, Outgoing, StageHost};
-use crate::machine::{SharedModel, StageMachine};
+use crate::machine::StageMachine;
 use crate::record::Recorder;
 use crate::routing;
 use crate::stages::{DriverInputs, Machine, TICK};
@@ -90,10 +90,6 @@ enum Mail {
     /// thread is a wake-up (a futex call and a context switch), and those,
     /// not the stages' work, were most of an adaptive run's time.
     Messages(Vec<Shared>),
-    /// The contour stage's planner model, for the stages of this thread to
-    /// take instead of reassembling it from the `ObjectModel` event that
-    /// follows ([`Machine::offer_model`]).
-    Offer(Arc<(String, SharedModel)>),
     /// The run is over: finish the log and exit now.
     Shutdown,
 }
@@ -250,15 +246,6 @@ impl Routes {
         }
     }
 
-    /// Sends `model` (of id `model_id`) to every stage thread, ahead of
-    /// the `ObjectModel` event.
-    fn offer(&self, model_id: &str, model: &SharedModel) {
-        let offer = Arc::new((model_id.to_owned(), model.clone()));
-        for inbox in &self.inboxes {
-            let _ = inbox.send(Mail::Offer(offer.clone()));
-        }
-    }
-
     /// Tells every stage thread to finish now.
     fn shutdown(&self) {
         for inbox in &self.inboxes {
@@ -364,19 +351,9 @@ fn run_stages(
                 let mut out = Vec::new();
                 let mut end = false;
                 for mail in std::iter::once(first).chain(inbox.try_iter()) {
-                    let messages = match mail {
-                        Mail::Messages(messages) => messages,
-                        Mail::Offer(offer) => {
-                            let (model_id, model) = &*offer;
-                            for host in hosts.iter_mut() {
-                                host.machine_mut().offer_model(model_id, model);
-                            }
-                            continue;
-                        }
-                        Mail::Shutdown => {
-                            end = true;
-                            break;
-                        }
+                    let Mail::Messages(messages) = mail else {
+                        end = true;
+                        break;
                     };
                     for shared in messages {
                         let (message, bytes) = &*shared;
@@ -646,20 +623,69 @@ pub fn run_in_process(
         stage: "plan",
         source,
     };
+    // The run's identity goes to every stage first, then the request to contour.
+    let opening = plan
+        .send(vec![
+            Event::RunInfo(Box::new(config.run_info.clone())),
+            Event::PlanRequest(Box::new(request)),
+        ])
+        .map_err(plan_fail)?;
     let contour_fail = |source: HostError| RunError::Stage {
         stage: "contour",
         source,
     };
+    // The contour stage runs here, before the threads: its start-up inputs
+    // directly, the rest by the routing table.
+    let mut model_out = Vec::new();
+    for o in &opening {
+        if routing::delivers(&o.event, Stage::Contour, 0) {
+            let message = Message {
+                header: o.header.clone(),
+                event: o.event.clone(),
+            };
+            model_out.extend(
+                contour
+                    .deliver_message(&message, &o.bytes)
+                    .map_err(contour_fail)?,
+            );
+        }
+    }
+    routes.route(opening);
+    let model = model_out
+        .iter()
+        .find_map(|o| match &o.event {
+            Event::ObjectModel(m) => Some(m.clone()),
+            _ => None,
+        })
+        .ok_or(RunError::Lost("contour"))?;
+    // The planner's model the contour stage built: every stage takes it
+    // instead of reassembling its own from the event (and so do the scenes).
+    let planner = contour
+        .machine()
+        .contour()
+        .and_then(|c| c.planner_model())
+        .map(|(id, m)| (id.to_owned(), m.clone()));
+    if let Some((id, planner)) = &planner {
+        for host in thread_hosts.iter_mut().flatten() {
+            host.machine_mut().offer_model(id, planner);
+        }
+    }
+    contour.finish().map_err(contour_fail)?;
+    // The scene's perturbations are drawn once, for the opening scene and the final one.
+    let scene_model = match (&planner, config.record_dir.is_some()) {
+        (Some((_, m)), true) => Some((&**m, scene_perturbations(m))),
+        _ => None,
+    };
+
+    // The model goes into every inbox before any stage thread runs. Sent
+    // later, one receiver could react to it (a worker's results) before the
+    // main thread had handed it to the next (the aggregator, which cannot
+    // fold a result without its model): the run failed or, before stage
+    // errors ended the plan loop, hung.
+    routes.route(model_out);
 
     let result = thread::scope(
-        |scope| -> Result<
-            (
-                Box<pushgrasp_events::ObjectModel>,
-                PlanResult,
-                Option<StopReason>,
-            ),
-            RunError,
-        > {
+        |scope| -> Result<(PlanResult, Option<StopReason>), RunError> {
             let mut handles = Vec::new();
             for (thread, (hosts, rx)) in thread_hosts.into_iter().zip(receivers).enumerate() {
                 let (r, s, poll) = (routes.clone(), config.cancel.clone(), layout.poll);
@@ -687,75 +713,6 @@ pub fn run_in_process(
                     }
                 }
             }
-            // The contour stage runs here while the stage threads start (a
-            // thread's start took about as long as the model's build, and
-            // both were serial before any stage could work).
-            let contoured = (|| -> Result<_, RunError> {
-                // The run's identity goes to every stage first, then the request to contour.
-                let opening = plan
-                    .send(vec![
-                        Event::RunInfo(Box::new(config.run_info.clone())),
-                        Event::PlanRequest(Box::new(request)),
-                    ])
-                    .map_err(plan_fail)?;
-                let mut model_out = Vec::new();
-                for o in &opening {
-                    if routing::delivers(&o.event, Stage::Contour, 0) {
-                        let message = Message {
-                            header: o.header.clone(),
-                            event: o.event.clone(),
-                        };
-                        model_out.extend(
-                            contour
-                                .deliver_message(&message, &o.bytes)
-                                .map_err(contour_fail)?,
-                        );
-                    }
-                }
-                routes.route(opening);
-                let model = model_out
-                    .iter()
-                    .find_map(|o| match &o.event {
-                        Event::ObjectModel(m) => Some(m.clone()),
-                        _ => None,
-                    })
-                    .ok_or(RunError::Lost("contour"))?;
-                // The planner's model the contour stage built: every stage takes it
-                // instead of reassembling its own from the event (and so do the scenes).
-                let planner = contour
-                    .machine()
-                    .contour()
-                    .and_then(|c| c.planner_model())
-                    .map(|(id, m)| (id.to_owned(), m.clone()));
-                contour.finish().map_err(contour_fail)?;
-                Ok((model_out, model, planner))
-            })();
-            let (model_out, model, planner) = match contoured {
-                Ok(c) => c,
-                Err(e) => {
-                    routes.shutdown();
-                    return Err(e);
-                }
-            };
-            if let Some((id, planner)) = &planner {
-                routes.offer(id, planner);
-            }
-            // The model goes to every inbox in one `route`, in thread order:
-            // the aggregate's and perturb's threads come before the workers'
-            // (see `Layout`). What a stage sends when the model comes goes to
-            // its own thread, to an earlier one (a worker's requests), to the
-            // plan, or is a lease for a worker that asked (so has the model),
-            // so no stage gets a message that needs the model before it (a
-            // request that reaches perturb first is parked anyway). Routed
-            // with other sends in between, a worker's results once reached
-            // the aggregator before its model: the run failed or, before
-            // stage errors ended the plan loop, hung.
-            routes.route(model_out);
-            // The scene's perturbations are drawn once, for the opening scene and the final one.
-            let scene_model = match (&planner, config.record_dir.is_some()) {
-                (Some((_, m)), true) => Some((&**m, scene_perturbations(m))),
-                _ => None,
-            };
             // The plan process's own loop: progress and the result.
             let mut outcome = Err(RunError::Lost("aggregate"));
             let mut stop = None;
@@ -851,11 +808,11 @@ pub fn run_in_process(
             plan.finish().map_err(plan_fail)?;
             match first_error {
                 Some(e) => Err(e),
-                None => outcome.map(|r| (model, r, stop)),
+                None => outcome.map(|r| (r, stop)),
             }
         },
     )?;
-    let (model, result, stop) = result;
+    let (result, stop) = result;
     Ok(RunOutput {
         model: *model,
         result,
