@@ -579,7 +579,9 @@ pub fn run_in_process(
     let workers = config.workers.max(1);
     let run_dir = config.record_dir.as_ref().map(|d| d.join(&run_id));
 
-    let cores = thread::available_parallelism().map_or(1, |n| n.get());
+    // Asked once a process: it reads the cgroup's CPU quota (eight system calls).
+    static CORES: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
+    let cores = *CORES.get_or_init(|| thread::available_parallelism().map_or(1, |n| n.get()));
     let layout = Layout::new(!request.params.policy.is_fixed(), workers, cores);
     let mut inboxes = Vec::new();
     let mut receivers = Vec::new();
