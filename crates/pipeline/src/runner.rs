@@ -529,7 +529,8 @@ fn take_plan_mail(
 /// With several threads, none more than the cores, an adaptive run's
 /// threads poll their inboxes for [`ROUND_POLL`] before they sleep (see
 /// [`poll_for`]): each round ends with every thread waiting for another.
-/// A `fixed` run has more threads than cores and no rounds: it never polls.
+/// A `fixed` run has no rounds (its stages wait for whole batches): it never
+/// polls.
 struct Layout {
     threads: usize,
     perturb: usize,
