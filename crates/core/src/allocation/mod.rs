@@ -533,7 +533,9 @@ impl Allocator {
         self.lower_bound[i]
     }
 
-    /// Upper bound of grasp `i` (fresh after `refresh_bounds`).
+    /// Upper bound of grasp `i` (fresh after `refresh_bounds`, or after
+    /// `upper_exceeds(i, _)` answered `false`: pruning refreshes only the
+    /// lower bounds).
     fn upper(&self, i: usize) -> f64 {
         self.upper_bound[i]
     }
